@@ -159,8 +159,9 @@ class SceneFlowConverter(DatasetConverter):
             arrays[name] = _single_channel(ref, name, arrays[name])
         arrays["valid"] = np.ones(arrays["disp"].shape, bool)  # rendered: dense
         arrays["valid_right"] = np.ones(arrays["disp_right"].shape, bool)
-        if arrays["disp"].shape == arrays["disp_right"].shape and _all_finite(arrays["disp"]) \
-                and _all_finite(arrays["disp_right"]):
+        if arrays["disp"].shape == arrays["disp_right"].shape:
+            # non-finite disparities make the map arbitrary there, but such a sample fails the
+            # schema check (naming the disparity file) before anything is written
             arrays["occlusion"] = left_occlusion(arrays["disp"], arrays["disp_right"])
         if "instance" in src:
             from converters.formats.sceneflow import read_index_pfm
@@ -187,18 +188,14 @@ def _single_channel(ref: SampleRef, name: str, disp: np.ndarray) -> np.ndarray:
     return disp
 
 
-def _all_finite(values: np.ndarray) -> bool:
-    """No NaN or inf: both propagate to the min or the max (two passes, no temporaries)."""
-    return values.size == 0 or bool(np.isfinite(values.min()) and np.isfinite(values.max()))
-
-
 def left_occlusion(disp_left: np.ndarray, disp_right: np.ndarray,
                    tolerance: float = OCCLUSION_TOLERANCE_PX) -> np.ndarray:
     """True where a left pixel is not visible in the right view (left-right consistency).
 
     The left pixel (y, x) matches the right pixel (y, round(x - d)); it is occluded when that
     falls outside the image or the right view's disparity there differs by more than
-    ``tolerance`` (a nearer surface covers it). Both maps must be finite.
+    ``tolerance`` (a nearer surface covers it). Where a map is not finite the result is
+    arbitrary (no error is raised: the schema check rejects such samples).
     """
     height, width = disp_left.shape
     target = np.arange(width, dtype=np.float32) - disp_left
@@ -224,7 +221,8 @@ def _left_occlusion_gather(disp_left: np.ndarray, disp_right: np.ndarray, target
                            tolerance: float) -> np.ndarray:
     """:func:`left_occlusion` by a numpy gather (any frame size; ``target`` = rint(x - d))."""
     height, width = disp_left.shape
-    cols = np.clip(target, -1, width).astype(np.intp)  # -1 and width lie outside; no overflow
+    with np.errstate(invalid="ignore"):  # NaN columns: arbitrary, see left_occlusion
+        cols = np.clip(target, -1, width).astype(np.intp)  # -1 and width lie outside; no overflow
     inside = (cols >= 0) & (cols < width)
     np.clip(cols, 0, width - 1, out=cols)
     cols += (np.arange(height, dtype=np.intp) * width)[:, None]  # flat index into the right map

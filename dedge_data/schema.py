@@ -122,6 +122,9 @@ def _values_allowed(array: np.ndarray, allowed: tuple[int, ...]) -> bool:
     checks every sample, so this is on the conversion's hot path)."""
     if allowed == MASK_VALUES and array.dtype == np.uint8:
         return int(array.max()) <= MASK_VALUES[-1]
+    if allowed == EDGE_VALUES and array.dtype == np.uint8:
+        # 255 + 1 wraps to 0, so the edge values 0, 1, 255 become 1, 2, 0: one sum, one maximum
+        return int(np.add(array, 1, dtype=np.uint8).max()) <= EDGE_EDGE + 1
     return not _outside(array, allowed).any()
 
 

@@ -86,8 +86,17 @@ def _check_label_map(labels: np.ndarray, what: str, shape: tuple[int, ...] | Non
 
 def _edges(semantic: np.ndarray, instance: np.ndarray | None, spec: LabelSpec, r: int,
            crowd: CrowdMode) -> np.ndarray:
-    """Dispatch: the banded OpenCV path for the usual dtypes, explicit masks otherwise (same result)."""
+    """Dispatch: the banded OpenCV path for the usual dtypes, explicit masks otherwise (same result).
+
+    A map of one class (SceneFlow: every object is a thing of class 0) has no class boundary, so
+    only the instance ids are compared, over the whole frame at once.
+    """
     if semantic.dtype in (np.uint8, np.uint16):
+        low, high, _, _ = cv2.minMaxLoc(semantic)
+        if low == high:
+            edges = _edges_one_class(int(low), semantic.shape, instance, spec, r, crowd)
+            if edges is not None:
+                return edges
         edges = _edges_fast(semantic, instance, spec, r, crowd)
         if edges is not None:
             return edges
@@ -149,7 +158,8 @@ def _masked_low_high(key: np.ndarray, keep: np.ndarray, invalid: np.ndarray) -> 
 
 
 def _narrow_unsigned(instance: np.ndarray) -> np.ndarray | None:
-    """The instance band as uint8/uint16 when all its values fit exactly, else None."""
+    """The instance band as uint8/uint16 when all its values fit exactly, else None (uint8 when
+    they fit it: OpenCV's morphology runs twice as fast on bytes)."""
     if instance.dtype in (np.uint8, np.uint16):
         return instance
     if instance.dtype == np.int32:
@@ -158,7 +168,7 @@ def _narrow_unsigned(instance: np.ndarray) -> np.ndarray | None:
         low, high = instance.min(), instance.max()
     if low < 0 or high > np.iinfo(np.uint16).max:
         return None
-    return instance.astype(np.uint16)
+    return instance.astype(np.uint8 if high <= np.iinfo(np.uint8).max else np.uint16)
 
 
 def _edges_fast(semantic: np.ndarray, instance: np.ndarray | None, spec: LabelSpec, r: int,
@@ -196,6 +206,33 @@ def _edges_fast(semantic: np.ndarray, instance: np.ndarray | None, spec: LabelSp
         np.bitwise_and(differs[rows], EDGE, out=band)
         np.bitwise_or(band, invalid[rows], out=band)
     return edges
+
+
+def _edges_one_class(class_id: int, shape: tuple[int, ...], instance: np.ndarray | None,
+                     spec: LabelSpec, r: int, crowd: CrowdMode) -> np.ndarray | None:
+    """The edge map when every pixel has class ``class_id``; None when an instance id does not fit
+    uint16 (the banded path then handles it).
+
+    Ignore class: all unknown. Stuff, or a thing without instances in "region" mode: one key
+    everywhere, so no edge. A thing: key = instance id, with instance 0 unknown in "ignore" mode.
+    """
+    if class_id in spec.ignore:
+        return np.full(shape, IGNORE, dtype=np.uint8)
+    if class_id not in spec.things or (instance is None and crowd == "region"):
+        return np.zeros(shape, dtype=np.uint8)
+    if instance is None:  # a thing without instance ids, crowd "ignore": one crowd, all unknown
+        return np.full(shape, IGNORE, dtype=np.uint8)
+    instances = _narrow_unsigned(instance)
+    if instances is None:
+        return None
+    if crowd == "region":  # every pixel is valid and a thing: compare the ids as they are
+        kernel = disk(r)
+        differs = cv2.compare(cv2.dilate(instances, kernel), cv2.erode(instances, kernel), cv2.CMP_NE)
+        return cv2.bitwise_and(differs, EDGE)
+    invalid = cv2.compare(instances, 0, cv2.CMP_EQ)
+    thing = np.full(shape, _MASK_ON, dtype=np.uint8)
+    edges = cv2.bitwise_and(_instance_differs(instances, thing, invalid, r), EDGE)
+    return cv2.bitwise_or(edges, invalid, dst=edges)
 
 
 def _thing_window(thing: np.ndarray, r: int) -> tuple[slice, slice] | None:

@@ -103,10 +103,22 @@ def label_maps(draw):
     return semantic, instance, spec, radius, crowd
 
 
+@st.composite
+def one_class_maps(draw):
+    """Maps of a single class (SceneFlow's case), which take their own path: the class is an
+    ignore class, stuff or a thing, instance ids fit uint8 or need uint16."""
+    semantic, instance, spec, radius, crowd = draw(label_maps())
+    class_id = draw(st.sampled_from(CLASS_IDS))
+    semantic = np.full_like(semantic, class_id)
+    if instance is not None and draw(st.booleans()):
+        instance = instance % 7  # small ids: the uint8 narrowing
+    return semantic, instance, spec, radius, crowd
+
+
 # --- depth and semantic edges ----------------------------------------------------------------------------------
 
 @SETTINGS
-@given(label_maps())
+@given(st.one_of(label_maps(), one_class_maps()))
 def test_depth_edges_equal_the_loop_reference(case):
     semantic, instance, spec, radius, crowd = case
     np.testing.assert_array_equal(depth_edges(semantic, instance, spec, radius, crowd),

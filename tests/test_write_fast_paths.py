@@ -55,7 +55,9 @@ def broken(name: str, value: float, where: tuple[int, int] = (3, 5)) -> dict[str
     (broken("disp", -2.5), ["disp: 1 negative value(s) (min -2.5)"]),
     (broken("valid", 2), ["valid: 1 value(s) outside [0, 1] (e.g. [2])"]),
     (broken("edge", 7), ["edge: 1 value(s) outside [0, 1, 255] (e.g. [7])"]),
-], ids=["nan", "inf-right", "minus-inf", "negative", "mask-2", "edge-7"])
+    (broken("edge", 2), ["edge: 1 value(s) outside [0, 1, 255] (e.g. [2])"]),
+    (broken("edge", 254), ["edge: 1 value(s) outside [0, 1, 255] (e.g. [254])"]),
+], ids=["nan", "inf-right", "minus-inf", "negative", "mask-2", "edge-7", "edge-2", "edge-254"])
 def test_schema_reports_each_bad_value_exactly(sample, expected) -> None:
     assert schema.problems(sample) == expected
 
@@ -161,3 +163,25 @@ def test_sync_and_hash_gives_the_size_and_sha256_of_the_file(tmp_path) -> None:
     assert sha256_file(path) == hashlib.sha256(payload).hexdigest()
     with pytest.raises(FileNotFoundError):
         sync_and_hash(tmp_path / "missing.partial")
+
+
+def test_constant_byte_maps_are_stored_as_fill_values_and_read_back_equal(tmp_path) -> None:
+    """A dense valid mask and an all-ignore edge map take no chunks, yet read back exactly,
+    whole and as a window; a non-constant map after them is written in full."""
+    samples = [sound_sample(seed) for seed in range(3)]
+    samples[0]["valid"] = np.ones(SIZE, bool)            # first of its kind in the shard
+    samples[0]["disp"] = np.abs(samples[0]["disp"]) + 1  # dense: no zero where valid is 1
+    samples[1]["edge"] = np.full(SIZE, schema.EDGE_IGNORE, np.uint8)
+    samples[1]["occlusion"] = np.zeros(SIZE, bool)
+    with ShardWriter(tmp_path / "s.h5", compression="gzip") as writer:
+        for number, sample in enumerate(samples):
+            writer.add(f"s{number}", sample, ATTRS)
+    with h5py.File(tmp_path / "s.h5", "r") as shard:
+        for number, sample in enumerate(samples):
+            for name in ("valid", "edge", "valid_right", "occlusion", "left"):
+                stored = shard[f"s{number}/{name}"]
+                expected = np.asarray(sample[name]).astype(np.uint8)
+                np.testing.assert_array_equal(stored[()], expected)
+                np.testing.assert_array_equal(stored[2:9, 4:30], expected[2:9, 4:30])
+                is_constant = expected.min() == expected.max()
+                assert (stored.id.get_storage_size() == 0) == is_constant, (number, name)

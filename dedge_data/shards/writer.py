@@ -41,6 +41,11 @@ REQUIRED_ATTRS = ("dataset", "split")
 # ``attrs[name] = text`` writes (reader unchanged), made with the low-level API at a third of
 # the cost, since every sample has about ten of them.
 TEXT_DTYPE = h5py.string_dtype("utf-8")
+# HDF5 1.10 file-format objects (a fixed-array chunk index per dataset, compact groups): about 5 %
+# less writing time per sample than the 1.8-compatible default, measured with
+# benchmarks/convert.py; every HDF5 since 1.10 (2016) reads them. Pinned, not "latest", so a newer
+# library writes the same bytes.
+HDF5_LIBVER = ("v110", "v110")
 
 
 def check_key(key: str) -> str:
@@ -103,6 +108,16 @@ def sync_and_hash(path: Path) -> tuple[int, str]:
         return os.fstat(stream.fileno()).st_size, digest
 
 
+def constant_value(array: np.ndarray) -> int | None:
+    """The single value of a one-byte array holding only that value (a dense ``valid`` mask, an
+    all-ignore ``edge`` map), else None. Wider arrays are never checked: a constant disparity or
+    image does not occur, and the check would cost more than it saves."""
+    if array.itemsize != 1 or array.size == 0:
+        return None
+    low = array.min()
+    return int(low) if low == array.max() else None
+
+
 class _DatasetFactory:
     """Writes a sample's arrays as chunked, compressed datasets.
 
@@ -110,6 +125,10 @@ class _DatasetFactory:
     builds the creation property list); later ones reuse a copy of that list, its type and its
     dataspace through the low-level API. The file bytes are the same; per-dataset setup, which
     a shard repeats for ~10 fields x every sample, costs about half as much.
+
+    A constant one-byte array is stored as the dataset's fill value with no chunks at all: HDF5
+    returns the fill value for every read of unwritten chunks, so readers see the same array,
+    and nothing is compressed, written or hashed for it.
     """
 
     def __init__(self, filters: Mapping[str, Any], chunk_rows: int | None, chunk_cols: int | None):
@@ -120,6 +139,7 @@ class _DatasetFactory:
 
     def write(self, group: h5py.Group, name: str, array: np.ndarray) -> None:
         """Create dataset ``name`` in ``group`` holding ``array`` (C-contiguous, on-disk dtype)."""
+        constant = constant_value(array)
         key = (array.shape, array.dtype.str)
         made = self._made.get(key)
         if made is None:
@@ -127,15 +147,23 @@ class _DatasetFactory:
             channels = array.shape[2] if array.ndim == 3 else None
             chunks = layout.chunk_shape(height, width, channels, chunk_rows=self._chunk_rows,
                                         chunk_cols=self._chunk_cols)
-            dataset = group.create_dataset(name, data=array, chunks=chunks, track_times=False,
+            # The fill value of this template is irrelevant to later datasets: they are either
+            # written in full or given their own fill value below.
+            dataset = group.create_dataset(name, shape=array.shape, dtype=array.dtype,
+                                           data=None if constant is not None else array,
+                                           fillvalue=constant, chunks=chunks, track_times=False,
                                            **self._filters)
             self._made[key] = (dataset.id.get_create_plist(), dataset.id.get_type(),
                                dataset.id.get_space())
             return
         creation, datatype, space = made
+        if constant is not None:
+            creation = creation.copy()
+            creation.set_fill_value(np.array(constant, dtype=array.dtype))
         dataset_id = h5d.create(group.id, name.encode("utf-8"), datatype, space, dcpl=creation)
         try:
-            dataset_id.write(h5s.ALL, h5s.ALL, array)
+            if constant is None:
+                dataset_id.write(h5s.ALL, h5s.ALL, array)
         finally:
             dataset_id.close()
 
@@ -169,7 +197,8 @@ class ShardWriter:
         # is placed in the file when it is written, not when its dataset object happens to be
         # garbage-collected (a profiler or debugger holding a frame delays that, and the file
         # layout, hence the shard's sha256, would then depend on timing).
-        self._file = h5py.File(self.partial_path, "w", track_order=False, rdcc_nbytes=0)
+        self._file = h5py.File(self.partial_path, "w", track_order=False, rdcc_nbytes=0,
+                               libver=HDF5_LIBVER)
         self._file.attrs["format"] = FORMAT_NAME
         self._file.attrs["format_version"] = FORMAT_VERSION
         self._file.attrs["tool_version"] = __version__
