@@ -9,7 +9,9 @@ A synthetic raw tree (``dedge_data.synthetic.write_tree``, full-size frames) is
    write, sha256, sidecars, manifest), pinned to one core like step 1;
 3. converted with two workers, unpinned.
 
-Targets (issue 4): convert <= 1.5x decode per sample; 2 workers >= 1.7x faster than 1.
+Targets (issue 4): convert <= 1.5x decode per sample; 2 workers >= 1.7x faster than 1. The
+stage breakdown printed last shows what bounds the first: ShardWriter alone (compression, HDF5,
+sha256) costs a fixed share of the decode time.
 The phases take turns for ``--repeats`` rounds and each keeps its fastest time, since the
 machine is shared. Numerical
 libraries are held to one thread so "one core" means one core.
@@ -220,6 +222,7 @@ def main(dataset: str, samples: int, repeats: int, compression: str, json_path: 
         "convert_1_worker_s": convert1_free_s, "convert_2_workers_s": convert2_s,
         "speedup_2_over_1": convert1_free_s / convert2_s,
         "stages_ms_per_sample": stages,
+        "writer_over_decode": (stages["write"] + stages["close"]) / (1000 * decode_s / samples),
         "control_speedup_2_busy_processes": control,
     }
     click.echo(f"{dataset} {FRAME_SIZES[dataset][1]}x{FRAME_SIZES[dataset][0]}, {samples} samples, "
@@ -238,6 +241,8 @@ def main(dataset: str, samples: int, repeats: int, compression: str, json_path: 
                f"(target >= {TARGET_SPEEDUP_2_WORKERS}x)")
     click.echo(f"control: 2 busy processes {control:.2f}x faster than 1 (the best any 2 workers can do now)")
     click.echo("stages, 1 core (ms/sample): " + ", ".join(f"{k} {v:.1f}" for k, v in stages.items()))
+    click.echo(f"floor: writing alone (write + close) is {figures['writer_over_decode']:.2f}x decode, so "
+               f"convert / decode >= {1 + figures['writer_over_decode']:.2f}x before edges and occlusion")
     if json_path is not None:
         json_path.write_text(json.dumps(figures, indent=1) + "\n", encoding="utf-8")
 

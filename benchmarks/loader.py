@@ -8,7 +8,10 @@ float tensors:
 - raw (baseline, as JiaRenChang/PSMNet dataloader/SecenFlowLoader.py): PIL decodes both
   cleanpass PNG views, PSMNet's readPFM reads the left disparity, all three are cropped;
 - shards: ``ShardDataset(..., fields=("left", "right", "disp"))``, which reads only the tiles
-  the crop covers (and, for reference, the default five training fields).
+  the crop covers (and, for reference, the default five training fields);
+- floor (for reference): only what any loader over these shards must do per crop, with nothing
+  of ShardDataset around it: ``ShardSet.read`` of the three windows and the normalisation of
+  both views into float32. Its rate bounds the ratio the shards can reach on this machine.
 
 Both loaders do the same work per crop and return the same tensors: before timing, shard items
 are checked against raw crops of the same frame and window (images equal to float rounding,
@@ -115,6 +118,18 @@ def shard_crop(dataset: ShardDataset, frame: int, crop_number: int) -> dict[str,
     return dataset[frame % len(dataset)]
 
 
+def floor_crop(dataset: ShardDataset, frame: int, rng: np.random.Generator,
+               block: np.ndarray) -> None:
+    """The least a shard crop costs: read the three windows, normalise both views into ``block``."""
+    key = dataset.keys[frame % len(dataset)]
+    height, width = dataset.source.sample_info(key)["shape"]
+    window = (int(rng.integers(0, height - CROP[0] + 1)), int(rng.integers(0, width - CROP[1] + 1)),
+              *CROP)
+    arrays = dataset.source.read(key, ["left", "right", "disp"], window)
+    dataset.normalization.from_uint8(arrays["left"], out=block[0])
+    dataset.normalization.from_uint8(arrays["right"], out=block[1])
+
+
 def check_same_items(raw: Path, dataset: ShardDataset, count: int = CHECKED_ITEMS) -> None:
     """Shard items must equal raw crops of the same frame and window, or the race is unfair."""
     for index in range(min(count, len(dataset))):
@@ -184,10 +199,13 @@ def main(frames: int, crops: int, workdir: Path | None, seed: int) -> None:
         three = ShardDataset(shards, crop=CROP, fields=("left", "right", "disp"), seed=seed)
         five = ShardDataset(shards, crop=CROP, seed=seed)
         check_same_items(raw, three)
+        floor_rng = np.random.default_rng(seed + 1)
+        block = np.empty((2, 3, *CROP), dtype=np.float32)
         times, cpu_times = time_crops({
             "raw": lambda i: raw_crop(triplets[frame_of[i]], rng),
             "three": lambda i: shard_crop(three, int(frame_of[i]), i),
-            "five": lambda i: shard_crop(five, int(frame_of[i]), i)}, crops)
+            "five": lambda i: shard_crop(five, int(frame_of[i]), i),
+            "floor": lambda i: floor_crop(three, int(frame_of[i]), floor_rng, block)}, crops)
         rate = {name: len(t) / t.sum() for name, t in times.items()}
         fastest = {name: float(t.min()) for name, t in times.items()}
         median = {name: float(np.median(t)) for name, t in times.items()}
@@ -198,7 +216,7 @@ def main(frames: int, crops: int, workdir: Path | None, seed: int) -> None:
         click.echo(f"{len(triplets)} frames {FRAME[1]}x{FRAME[0]}, {crops} random "
                    f"{CROP[1]}x{CROP[0]} crops per loader, one process")
         labels = {"raw": "raw PSMNet-style (2 PNG + PFM)", "three": "shards left,right,disp",
-                  "five": "shards + valid, edge"}
+                  "five": "shards + valid, edge", "floor": "floor: read + normalise only"}
         for name, label in labels.items():
             line = (f"{label:32s} {rate[name]:8.1f} crops/s  (median crop "
                     f"{median[name] * 1e3:6.1f} ms, fastest {fastest[name] * 1e3:6.1f} ms, "
@@ -209,7 +227,9 @@ def main(frames: int, crops: int, workdir: Path | None, seed: int) -> None:
                          f"{fastest['raw'] / fastest[name]:5.1f}x, "
                          f"CPU {cpu['raw'] / cpu[name]:5.1f}x)")
             click.echo(line)
-        click.echo(f"target: shards left,right,disp >= {TARGET_RATIO:.0f}x the raw rate")
+        click.echo(f"target: shards left,right,disp >= {TARGET_RATIO:.0f}x the raw rate; the floor "
+                   f"(reading and normalising alone) allows at most {rate['floor'] / rate['raw']:.1f}x "
+                   "here")
         click.echo(f"bytes: raw files read {raw_read:,}; whole raw tree {raw_tree:,}; "
                    f"shards (all fields) {shard_bytes:,} = {shard_bytes / raw_read:.2f}x the "
                    f"files read, {shard_bytes / raw_tree:.2f}x the tree")

@@ -114,8 +114,11 @@ def constant_value(array: np.ndarray) -> int | None:
     image does not occur, and the check would cost more than it saves."""
     if array.itemsize != 1 or array.size == 0:
         return None
-    low = array.min()
-    return int(low) if low == array.max() else None
+    flat = array.reshape(-1)
+    first = flat[0]
+    if flat[-1] != first or flat[flat.size // 2] != first:  # images leave here, unscanned
+        return None
+    return int(first) if array.min() == first == array.max() else None
 
 
 class _DatasetFactory:
