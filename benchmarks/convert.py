@@ -33,6 +33,7 @@ for _variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", 
     os.environ.setdefault(_variable, "1")  # before numpy / OpenCV / Blosc start their pools
 
 import concurrent.futures
+import functools
 import json
 import shutil
 import tempfile
@@ -47,6 +48,7 @@ from converters import registry
 from converters.formats.cityscapes import read_camera, read_cityscapes_disparity, read_cityscapes_labels
 from converters.formats.image import read_image
 from converters.formats.kitti import read_kitti_disparity, read_kitti_instance, read_kitti_semantic, read_obj_map
+from converters.formats.kitti_calib import KITTI2012_COLOUR_PAIR, KITTI2015_COLOUR_PAIR, read_kitti_calib
 from converters.formats.pfm import read_pfm
 from converters.formats.sceneflow import read_index_pfm
 from converters.edges import edge_map
@@ -70,6 +72,10 @@ READERS: dict[tuple[str, str], Callable] = {
     ("kitti2015", "obj_map"): read_obj_map, ("kitti2015", "instance"): read_kitti_instance,
     ("kitti2015", "semantic"): read_kitti_semantic,
     ("kitti2012", "disp"): read_kitti_disparity, ("kitti2012", "noc"): read_kitti_disparity,
+    ("kitti2015", "calib"): functools.partial(read_kitti_calib, left=KITTI2015_COLOUR_PAIR[0],
+                                              right=KITTI2015_COLOUR_PAIR[1]),
+    ("kitti2012", "calib"): functools.partial(read_kitti_calib, left=KITTI2012_COLOUR_PAIR[0],
+                                              right=KITTI2012_COLOUR_PAIR[1]),
     ("cityscapes", "disp"): read_cityscapes_disparity, ("cityscapes", "camera"): read_camera,
 }
 
@@ -242,7 +248,7 @@ def main(dataset: str, samples: int, repeats: int, compression: str, json_path: 
     click.echo(f"control: 2 busy processes {control:.2f}x faster than 1 (the best any 2 workers can do now)")
     click.echo("stages, 1 core (ms/sample): " + ", ".join(f"{k} {v:.1f}" for k, v in stages.items()))
     click.echo(f"floor: writing alone (write + close) is {figures['writer_over_decode']:.2f}x decode, so "
-               f"convert / decode >= {1 + figures['writer_over_decode']:.2f}x before edges and occlusion")
+               f"convert / decode >= {1 + figures['writer_over_decode']:.2f}x before edge and other derived maps")
     if json_path is not None:
         json_path.write_text(json.dumps(figures, indent=1) + "\n", encoding="utf-8")
 

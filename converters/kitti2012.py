@@ -7,11 +7,14 @@ Expected tree (ROOT may be ``data_stereo_flow`` or the folder holding it)::
                colored_1/000000_10.png    right view
                disp_occ/000000_10.png     uint16 disparity / 256, all measured pixels
                disp_noc/000000_10.png     the non-occluded subset
-      testing/colored_0, colored_1        no ground truth
+               calib/000000.txt           P0..P3 rectified projections (optional)
+      testing/colored_0, colored_1, calib no ground truth
 
 Stored per sample: ``left``, ``right``, ``disp`` + ``valid`` (disp_occ), ``noc_valid``
 (disp_noc's mask), ``edge`` (all 255 unless ``edge_source="disparity"``: KITTI 2012 has no
-semantic or instance labels, so depth edges cannot be mined from labels).
+semantic or instance labels, so depth edges cannot be mined from labels), and the
+``calibration`` attribute (fx, baseline of the colour pair P2 / P3) from the calib file; a tree
+without calib/ is recorded as absent, with one warning.
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path, PurePosixPath
 from typing import Any
+
+import warnings
 
 import numpy as np
 
@@ -37,10 +42,11 @@ from converters.base import (
 from converters.edges import EDGE_DISPARITY, EDGE_NONE
 from converters.formats.image import read_image
 from converters.formats.kitti import read_kitti_disparity
+from converters.formats.kitti_calib import KITTI2012_COLOUR_PAIR, read_kitti_calib
+from converters.kitti_common import STEREO_FRAME_PATTERN, TRAINING, calib_name, calibration_attr
 
 FOLDER = "data_stereo_flow"
-STEREO_FRAME_PATTERN = "*_10.png"  # the _11 frames are the flow partners, not stereo samples
-TRAINING = "training"
+CALIB_FOLDER = "calib"
 EDGE_CHOICES = (EDGE_NONE, EDGE_DISPARITY)
 
 
@@ -64,13 +70,21 @@ class Kitti2012Converter(DatasetConverter):
             require_dir(base / split / "disp_occ", "KITTI 2012 disparity (disp_occ)")
             require_dir(base / split / "disp_noc", "KITTI 2012 disparity (disp_noc)")
             folders.update(disp="disp_occ", noc="disp_noc")
+        calib_dir = base / split / CALIB_FOLDER
+        absent = () if calib_dir.is_dir() else (CALIB_FOLDER,)
+        if absent:
+            warnings.warn(f"kitti2012: {base / split} has no {CALIB_FOLDER}/; recorded as absent "
+                          "(samples get no calibration attribute)", UserWarning, stacklevel=2)
         refs = []
         for left in sorted_frames(left_dir, STEREO_FRAME_PATTERN):
             # pair by file name, never by position in separate listings (pytorch/vision#7128)
             sources = {name: relative_posix(base / split / folder / left.name, base)
                        for name, folder in folders.items()}
+            if not absent:
+                sources["calib"] = relative_posix(calib_dir / calib_name(left.stem), base)
             refs.append(SampleRef(key=f"{self.name}/{split}/{left.stem}", split=split, root=str(base),
-                                  sources=sources, frame=left.stem, edge_source=edge_source))
+                                  sources=sources, frame=left.stem, edge_source=edge_source,
+                                  absent=absent))
         return refs
 
     def edge_sidecar(self, sources: Mapping[str, str]) -> str:
@@ -90,4 +104,9 @@ class Kitti2012Converter(DatasetConverter):
             shape = arrays["left"].shape[:2]
             arrays["disp"], arrays["valid"] = np.zeros(shape, np.float32), np.zeros(shape, bool)
             source = DISPARITY_NONE
-        return RawSample(arrays=arrays, attrs={"disparity_source": source}, origin=origin)
+        attrs: dict[str, Any] = {"disparity_source": source}
+        if "calib" in ref.sources:
+            attrs["calibration"] = calibration_attr(
+                self.read(ref, "calib", read_kitti_calib, *KITTI2012_COLOUR_PAIR))
+        return RawSample(arrays=arrays, attrs=attrs, origin=origin)
+

@@ -13,11 +13,16 @@ defaults to a ``data_semantics`` folder beside ``data_scene_flow``)::
     data_semantics/
       training/instance/000000_10.png     uint16 v: semantic = v // 256, instance = v % 256
                semantic/000000_10.png     uint8 label ids (cross-checked when present)
+    data_scene_flow_calib/
+      {training,testing}/calib_cam_to_cam/000000.txt   P_rect_02 / P_rect_03 (the separate
+                                          calibration download; also found when extracted into
+                                          data_scene_flow itself)
 
 Stored per sample: ``left``, ``right``, ``disp`` + ``valid``, ``noc_valid``, ``obj_map``,
-``semantic``, ``instance`` (those the tree has) and ``edge`` (depth edges, spec ``kitti2015``;
-all 255 without semantics).  Optional modalities a tree lacks are listed in the ``absent``
-attribute, with one warning per run.
+``semantic``, ``instance`` (those the tree has), ``edge`` (depth edges, spec ``kitti2015``;
+all 255 without semantics) and the ``calibration`` attribute (fx, baseline of image_2 /
+image_3). Optional modalities a tree lacks are listed in the ``absent`` attribute, with one
+warning per run.
 """
 
 from __future__ import annotations
@@ -45,11 +50,13 @@ from converters.base import (
 from converters.edges import EDGE_LABELS, EDGE_NONE
 from converters.formats.image import read_image
 from converters.formats.kitti import read_kitti_disparity, read_kitti_instance, read_kitti_semantic, read_obj_map
+from converters.formats.kitti_calib import KITTI2015_COLOUR_PAIR, read_kitti_calib
+from converters.kitti_common import STEREO_FRAME_PATTERN, TRAINING, calib_name, calibration_attr
 
 FOLDER = "data_scene_flow"
 SEMANTICS_FOLDER = "data_semantics"
-STEREO_FRAME_PATTERN = "*_10.png"  # the reference frames; _11 are the second flow frames
-TRAINING = "training"
+CALIB_TREE = "data_scene_flow_calib"
+CALIB_FOLDER = "calib_cam_to_cam"
 # optional modality -> folder under training/ of its tree
 OPTIONAL_STEREO = {"noc": "disp_noc_0", "obj_map": "obj_map"}
 
@@ -80,6 +87,9 @@ class Kitti2015Converter(DatasetConverter):
             label_dir = self._semantics_dir(base, semantics)
             if label_dir is None:
                 absent.append("semantics")
+        calib_dir = self._calib_dir(base, split)
+        if calib_dir is None:
+            absent.append(CALIB_FOLDER)
         if absent:
             warnings.warn(f"kitti2015: {base} has no {', '.join(absent)}; recorded as absent"
                           + (" (pass --semantics DATA_SEMANTICS_ROOT for depth edges)"
@@ -90,6 +100,8 @@ class Kitti2015Converter(DatasetConverter):
             # pair by file name, never by position in separate listings (pytorch/vision#7128)
             sources = {name: relative_posix(split_dir / folder / left.name, base)
                        for name, folder in folders.items()}
+            if calib_dir is not None:
+                sources["calib"] = relative_posix(calib_dir / calib_name(left.stem), base)
             if label_dir is not None:
                 sources["instance"] = relative_posix(label_dir / "instance" / left.name, base)
                 if (label_dir / "semantic").is_dir():
@@ -108,6 +120,15 @@ class Kitti2015Converter(DatasetConverter):
             return root / TRAINING
         candidate = base.parent / SEMANTICS_FOLDER / TRAINING
         return candidate if (candidate / "instance").is_dir() else None
+
+    @staticmethod
+    def _calib_dir(base: Path, split: str) -> Path | None:
+        """``calib_cam_to_cam/`` of the split: inside the stereo tree, or in the calibration tree
+        beside it (how the two KITTI downloads unpack)."""
+        for candidate in (base / split / CALIB_FOLDER, base.parent / CALIB_TREE / split / CALIB_FOLDER):
+            if candidate.is_dir():
+                return candidate
+        return None
 
     def edge_sidecar(self, sources: Mapping[str, str]) -> str:
         """``training/image_2/000000_10.png`` -> ``training/depth_edge/000000_10.png``."""
@@ -137,7 +158,11 @@ class Kitti2015Converter(DatasetConverter):
             origin.update(semantic=src["instance"], instance=src["instance"])
             if "semantic" in src:
                 self._check_semantic(ref, arrays["semantic"])
-        return RawSample(arrays=arrays, attrs={"disparity_source": source}, origin=origin)
+        attrs: dict[str, Any] = {"disparity_source": source}
+        if "calib" in src:
+            attrs["calibration"] = calibration_attr(
+                self.read(ref, "calib", read_kitti_calib, *KITTI2015_COLOUR_PAIR))
+        return RawSample(arrays=arrays, attrs=attrs, origin=origin)
 
     def _check_semantic(self, ref: SampleRef, from_instance: np.ndarray) -> None:
         """The semantic PNG must agree with instance // 256: the two maps describe one labelling."""

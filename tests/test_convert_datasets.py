@@ -22,6 +22,7 @@ from test_convert_trees import (
     build_sceneflow,
     cityscapes_stem,
     image,
+    kitti_calib,
 )
 
 import labelgen
@@ -78,8 +79,29 @@ def test_kitti2015_with_semantics(tmp_path: Path) -> None:
         assert attrs["sources"]["right"] == f"training/image_3/{name}"
         assert attrs["sources"]["instance"] == f"../data_semantics/training/instance/{name}"
         assert attrs["edge_provenance"] == labelgen.provenance("depth", spec="kitti2015", radius=2)
+        assert attrs["sources"]["calib"] == f"../data_scene_flow_calib/training/calib_cam_to_cam/{k:06d}.txt"
+        assert attrs["calibration"] == {"fx": kitti_calib(k).fx,
+                                        "baseline": pytest.approx(kitti_calib(k).baseline, rel=1e-12)}
     assert (shards.read(shards.keys()[0])["edge"] == 1).any()
     assert_manifest_matches_files(tmp_path / "out")
+
+
+@pytest.mark.parametrize("dataset", ["kitti2015", "kitti2012"])
+def test_kitti_calibration_found_in_either_layout_or_recorded_absent(tmp_path: Path, dataset: str) -> None:
+    build = build_kitti2015 if dataset == "kitti2015" else build_kitti2012
+    raw = build(tmp_path / "raw", n=2, calib=False)
+    with pytest.warns(UserWarning, match="calib"):
+        shards = convert(dataset, raw, tmp_path / "none", "training")
+    for key in shards.keys():
+        assert "calibration" not in shards.attrs(key)
+        assert shards.attrs(key)["absent"][-1] == ("calib_cam_to_cam" if dataset == "kitti2015" else "calib")
+    if dataset == "kitti2015":  # both downloads unpacked into one data_scene_flow folder
+        merged = build_kitti2015(tmp_path / "merged", n=2)
+        shutil.move(merged / "data_scene_flow_calib" / "training" / "calib_cam_to_cam",
+                    merged / "data_scene_flow" / "training")
+        shards = convert(dataset, merged, tmp_path / "merged-out", "training")
+        assert [shards.attrs(key)["calibration"]["fx"] for key in shards.keys()] == [700.0, 701.0]
+        assert shards.attrs(shards.keys()[1])["sources"]["calib"] == "training/calib_cam_to_cam/000001.txt"
 
 
 def test_kitti2015_missing_optional_modalities_warn_once(tmp_path: Path) -> None:
@@ -138,6 +160,8 @@ def test_kitti2012_training_and_disparity_edges(tmp_path: Path) -> None:
         assert_same(plain.read(key), expected)
         assert_same(edged.read(key), dict(expected, edge=labelgen.disparity_edges(disp, valid, radius=2)))
     assert plain.attrs(plain.keys()[0])["edge_provenance"] == labelgen.provenance("none")
+    assert [plain.attrs(key)["calibration"] for key in plain.keys()] == [
+        {"fx": kitti_calib(k).fx, "baseline": pytest.approx(kitti_calib(k).baseline, rel=1e-12)} for k in range(3)]
     assert_manifest_matches_files(tmp_path / "disp")
 
 

@@ -168,6 +168,20 @@ def test_kitti2015_semantic_disagreeing_with_instance_and_odd_obj_map(tmp_path: 
     assert "obj_map is 96x47" in skipped[1].reason
 
 
+def test_kitti_broken_calibration_stops_the_run_naming_it(tmp_path: Path) -> None:
+    raw = build_kitti2015(tmp_path / "raw", n=3)
+    calib = raw / "data_scene_flow_calib/training/calib_cam_to_cam/000001.txt"
+    calib.write_text(calib.read_text().replace("P_rect_03:", "P_rect_3:"))
+    result = run("convert", "kitti2015", raw, tmp_path / "out", *FAST)
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    assert result.output == (f"Error: kitti2015/training/000001_10: ../data_scene_flow_calib/training/"
+                             f"calib_cam_to_cam/000001.txt: no P_rect_03: line (the 12 values of a 3 x 4 "
+                             "projection matrix)\n")
+    result = run("convert", "kitti2015", raw, tmp_path / "skip", "--on-error", "skip", *FAST)
+    assert result.exit_code == 0
+    assert [s.key for s in Manifest.load(tmp_path / "skip").skipped] == ["kitti2015/training/000001_10"]
+
+
 def test_missing_tree_folder_is_a_clear_error(tmp_path: Path) -> None:
     raw = build_kitti2015(tmp_path / "raw", n=1)
     shutil.rmtree(raw / "data_scene_flow/training/image_3")

@@ -14,6 +14,7 @@ import numpy as np
 from converters.formats.cityscapes import CameraCalib, write_camera, write_cityscapes_disparity, write_cityscapes_labels
 from converters.formats.image import write_image
 from converters.formats.kitti import write_kitti_disparity, write_kitti_instance, write_kitti_semantic, write_obj_map
+from converters.formats.kitti_calib import StereoCalib, rectified_projection, write_kitti_calib
 from converters.formats.pfm import write_pfm
 from converters.formats.sceneflow import write_index_pfm
 
@@ -43,6 +44,19 @@ def kitti_disparity(rng: np.random.Generator, size=SIZE, density: float = 0.4) -
     return disp, valid
 
 
+def kitti_calib(k: int) -> StereoCalib:
+    """The camera of frame k of the KITTI test trees (a different one per frame)."""
+    return StereoCalib(fx=700.0 + k, baseline=0.5 + 0.25 * k)
+
+
+def write_calib(path: Path, k: int, left: str, right: str, header: tuple[str, ...] = ()) -> None:
+    """A KITTI calibration file whose ``left`` / ``right`` pair is ``kitti_calib(k)``."""
+    calib = kitti_calib(k)
+    write_kitti_calib(path, {left: rectified_projection(calib.fx, 48.0, 24.0, 0.0625),
+                             right: rectified_projection(calib.fx, 48.0, 24.0, 0.0625 - calib.baseline)},
+                      header)
+
+
 def build_sceneflow(out: Path, n: int = 4, seed: int = 0, *, object_index: bool = True,
                     pass_folder: str = "frames_cleanpass", split: str = "TRAIN") -> Path:
     """FlyingThings3D ``{split}/A/0000/{left,right}/000K.png`` frames (plus a sequence 0001)."""
@@ -62,11 +76,15 @@ def build_sceneflow(out: Path, n: int = 4, seed: int = 0, *, object_index: bool 
 
 
 def build_kitti2015(out: Path, n: int = 4, seed: int = 0, *, semantics: bool = True,
-                    noc: bool = True, obj_map: bool = True) -> Path:
-    """``data_scene_flow/training`` (_10 and _11 frames) and ``data_semantics/training``."""
+                    noc: bool = True, obj_map: bool = True, calib: bool = True) -> Path:
+    """``data_scene_flow/training`` (_10 and _11 frames), ``data_semantics/training`` and
+    ``data_scene_flow_calib/training/calib_cam_to_cam``."""
     base = out / "data_scene_flow" / "training"
     for k in range(n):
         rng = _rng(seed, k)
+        if calib:
+            write_calib(out / "data_scene_flow_calib" / "training" / "calib_cam_to_cam" / f"{k:06d}.txt",
+                        k, "P_rect_02", "P_rect_03", ("calib_time: 09-Jan-2012 13:57:47",))
         for suffix in ("_10", "_11"):  # _11 frames are not stereo samples
             name = f"{k:06d}{suffix}.png"
             write_image(base / "image_2" / name, image(rng))
@@ -86,10 +104,13 @@ def build_kitti2015(out: Path, n: int = 4, seed: int = 0, *, semantics: bool = T
     return out
 
 
-def build_kitti2012(out: Path, n: int = 3, seed: int = 0, split: str = "training") -> Path:
+def build_kitti2012(out: Path, n: int = 3, seed: int = 0, split: str = "training",
+                    calib: bool = True) -> Path:
     base = out / "data_stereo_flow" / split
     for k in range(n):
         rng = _rng(seed, k)
+        if calib:
+            write_calib(base / "calib" / f"{k:06d}.txt", k, "P2", "P3")
         name = f"{k:06d}_10.png"
         write_image(base / "colored_0" / name, image(rng))
         write_image(base / "colored_1" / name, image(rng))

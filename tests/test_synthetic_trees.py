@@ -16,6 +16,7 @@ from converters.formats import (
     read_cityscapes_labels,
     read_image,
     read_index_pfm,
+    read_kitti_calib_values,
     read_kitti_disparity,
     read_kitti_instance,
     read_kitti_semantic,
@@ -51,10 +52,12 @@ PATTERNS = {
         r"data_scene_flow/(?:training|testing)/image_[23]/\d{6}_1[01]\.png",
         r"data_scene_flow/training/(?:disp_occ_0|disp_noc_0|obj_map)/\d{6}_10\.png",
         r"data_semantics/training/(?:semantic|instance|image_2)/\d{6}_10\.png",
+        r"data_scene_flow_calib/(?:training|testing)/calib_cam_to_cam/\d{6}\.txt",
     ],
     "kitti2012": [
         r"data_stereo_flow/(?:training|testing)/(?:colored_0|colored_1|image_0|image_1)/\d{6}_1[01]\.png",
         r"data_stereo_flow/training/(?:disp_occ|disp_noc)/\d{6}_10\.png",
+        r"data_stereo_flow/(?:training|testing)/calib/\d{6}\.txt",
     ],
 }
 TREE_OPTIONS = {"sceneflow": {"subsets": ("flyingthings3d", "driving", "monkaa"), "frames_per_sequence": 2}}
@@ -137,6 +140,11 @@ def test_codecs_read_back_exactly_the_generated_arrays(tree):
             assert np.array_equal(semantic, data[1]) and np.array_equal(instance, data[2]), path
         elif record.codec == "camera":
             assert read_camera(path) == data[0], path
+        elif record.codec == "kitti_calib":  # decimal text in KITTI's %.12e: 13 digits survive
+            stored = read_kitti_calib_values(path)
+            assert sorted(stored) == sorted(data[0]), path
+            for name, matrix in data[0].items():
+                np.testing.assert_allclose(stored[name], np.ravel(matrix), rtol=1e-12, err_msg=str(path))
         else:  # pragma: no cover - a new codec needs a reader here
             pytest.fail(f"no read-back check for codec {record.codec}")
 
@@ -242,7 +250,8 @@ def test_cli_synth_writes_the_tree_and_rejects_a_bad_size(tmp_path):
     assert result.exit_code == 0, result.output
     files = written(tmp_path / "k")
     assert files == {f"data_stereo_flow/testing/{v}/000000_{t}.png"
-                     for v in ("colored_0", "colored_1", "image_0", "image_1") for t in ("10", "11")}
+                     for v in ("colored_0", "colored_1", "image_0", "image_1") for t in ("10", "11")
+                     } | {"data_stereo_flow/testing/calib/000000.txt"}
     assert read_image(tmp_path / "k/data_stereo_flow/testing/colored_0/000000_10.png").shape == (32, 48, 3)
     for bad in ("32by48", "8x48", "x48"):
         result = runner.invoke(main, ["synth", "kitti2012", str(tmp_path / "bad"), "--size", bad])

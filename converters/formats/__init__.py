@@ -25,17 +25,26 @@ from converters.formats.kitti import (
     write_kitti_semantic,
     write_obj_map,
 )
+from converters.formats.kitti_calib import (
+    StereoCalib,
+    read_kitti_calib,
+    read_kitti_calib_values,
+    write_kitti_calib,
+)
 from converters.formats.pfm import read_pfm, write_pfm
 from converters.formats.sceneflow import read_index_pfm, write_index_pfm
 
 __all__ = [
     "CameraCalib",
     "FormatError",
+    "StereoCalib",
     "read_camera",
     "read_cityscapes_disparity",
     "read_cityscapes_labels",
     "read_image",
     "read_index_pfm",
+    "read_kitti_calib",
+    "read_kitti_calib_values",
     "read_kitti_disparity",
     "read_kitti_instance",
     "read_kitti_semantic",
@@ -46,6 +55,7 @@ __all__ = [
     "write_cityscapes_labels",
     "write_image",
     "write_index_pfm",
+    "write_kitti_calib",
     "write_kitti_disparity",
     "write_kitti_instance",
     "write_kitti_semantic",

@@ -110,7 +110,11 @@ def cityscapes(ctx: click.Context, split: str, **_: Any) -> None:
               help="KITTI semantics root (data_semantics); default: one beside data_scene_flow.")
 @click.pass_context
 def kitti2015(ctx: click.Context, split: str, semantics: Path | None, **_: Any) -> None:
-    """KITTI 2015 stereo (+ semantics depth edges): ROOT is data_scene_flow or its parent."""
+    """KITTI 2015 stereo (+ semantics depth edges): ROOT is data_scene_flow or its parent.
+
+    fx and the baseline come from data_scene_flow_calib beside it (or calib_cam_to_cam inside
+    it) when present.
+    """
     _convert(ctx, "kitti2015", split, {"semantics": str(semantics) if semantics else None})
 
 
@@ -121,5 +125,5 @@ def kitti2015(ctx: click.Context, split: str, semantics: Path | None, **_: Any) 
               help="KITTI 2012 has no labels: edges all 255, or from the sparse disparity.")
 @click.pass_context
 def kitti2012(ctx: click.Context, split: str, edge_source: str, **_: Any) -> None:
-    """KITTI 2012 stereo: ROOT is data_stereo_flow or its parent."""
+    """KITTI 2012 stereo: ROOT is data_stereo_flow or its parent; fx and the baseline come from calib/."""
     _convert(ctx, "kitti2012", split, {"edge_source": edge_source})
