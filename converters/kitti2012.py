@@ -19,11 +19,10 @@ without calib/ is recorded as absent, with one warning.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 from pathlib import Path, PurePosixPath
 from typing import Any
-
-import warnings
 
 import numpy as np
 
@@ -42,8 +41,8 @@ from converters.base import (
 from converters.edges import EDGE_DISPARITY, EDGE_NONE
 from converters.formats.image import read_image
 from converters.formats.kitti import read_kitti_disparity
-from converters.formats.kitti_calib import KITTI2012_COLOUR_PAIR, read_kitti_calib
-from converters.kitti_common import STEREO_FRAME_PATTERN, TRAINING, calib_name, calibration_attr
+from converters.formats.kitti_calib import KITTI2012_COLOUR_PAIR
+from converters.kitti_common import STEREO_FRAME_PATTERN, TRAINING, calib_name, calibration_attrs
 
 FOLDER = "data_stereo_flow"
 CALIB_FOLDER = "calib"
@@ -104,9 +103,5 @@ class Kitti2012Converter(DatasetConverter):
             shape = arrays["left"].shape[:2]
             arrays["disp"], arrays["valid"] = np.zeros(shape, np.float32), np.zeros(shape, bool)
             source = DISPARITY_NONE
-        attrs: dict[str, Any] = {"disparity_source": source}
-        if "calib" in ref.sources:
-            attrs["calibration"] = calibration_attr(
-                self.read(ref, "calib", read_kitti_calib, *KITTI2012_COLOUR_PAIR))
+        attrs = {"disparity_source": source, **calibration_attrs(self, ref, KITTI2012_COLOUR_PAIR)}
         return RawSample(arrays=arrays, attrs=attrs, origin=origin)
-

@@ -50,8 +50,8 @@ from converters.base import (
 from converters.edges import EDGE_LABELS, EDGE_NONE
 from converters.formats.image import read_image
 from converters.formats.kitti import read_kitti_disparity, read_kitti_instance, read_kitti_semantic, read_obj_map
-from converters.formats.kitti_calib import KITTI2015_COLOUR_PAIR, read_kitti_calib
-from converters.kitti_common import STEREO_FRAME_PATTERN, TRAINING, calib_name, calibration_attr
+from converters.formats.kitti_calib import KITTI2015_COLOUR_PAIR
+from converters.kitti_common import STEREO_FRAME_PATTERN, TRAINING, calib_name, calibration_attrs
 
 FOLDER = "data_scene_flow"
 SEMANTICS_FOLDER = "data_semantics"
@@ -158,10 +158,7 @@ class Kitti2015Converter(DatasetConverter):
             origin.update(semantic=src["instance"], instance=src["instance"])
             if "semantic" in src:
                 self._check_semantic(ref, arrays["semantic"])
-        attrs: dict[str, Any] = {"disparity_source": source}
-        if "calib" in src:
-            attrs["calibration"] = calibration_attr(
-                self.read(ref, "calib", read_kitti_calib, *KITTI2015_COLOUR_PAIR))
+        attrs = {"disparity_source": source, **calibration_attrs(self, ref, KITTI2015_COLOUR_PAIR)}
         return RawSample(arrays=arrays, attrs=attrs, origin=origin)
 
     def _check_semantic(self, ref: SampleRef, from_instance: np.ndarray) -> None:

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-from converters.formats.kitti_calib import StereoCalib
+from typing import Any
+
+from converters.base import DatasetConverter, SampleRef
+from converters.formats.kitti_calib import read_kitti_calib
 
 STEREO_FRAME_PATTERN = "*_10.png"  # the reference frames; the _11 frames are flow partners
 TRAINING = "training"
@@ -13,6 +16,10 @@ def calib_name(frame: str) -> str:
     return f"{frame.split('_', 1)[0]}.txt"
 
 
-def calibration_attr(calib: StereoCalib) -> dict[str, float]:
-    """The ``calibration`` attribute of a KITTI sample: fx in pixels, baseline in metres."""
-    return {"fx": float(calib.fx), "baseline": float(calib.baseline)}
+def calibration_attrs(converter: DatasetConverter, ref: SampleRef, pair: tuple[str, str]) -> dict[str, Any]:
+    """``{"calibration": {"fx": px, "baseline": m}}`` from the sample's calib file and its colour
+    camera ``pair`` of projection lines, or nothing when the tree has no calibration."""
+    if "calib" not in ref.sources:
+        return {}
+    calib = converter.read(ref, "calib", read_kitti_calib, *pair)
+    return {"calibration": {"fx": calib.fx, "baseline": calib.baseline}}

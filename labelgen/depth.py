@@ -148,10 +148,14 @@ class _ClassMask:
         return cv2.threshold(shifted, last - first, _MASK_ON, cv2.THRESH_BINARY_INV)[1]
 
 
-def _masked_low_high(key: np.ndarray, keep: np.ndarray, invalid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _masked_low_high(key: np.ndarray, keep: np.ndarray | None,
+                     invalid: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """The inputs of the dilation and of the erosion: the unsigned key with pixels outside ``keep`` set
-    to 0, and a copy with ``invalid`` pixels raised to the dtype's maximum (so they never win)."""
-    low = cv2.bitwise_and(key, key, mask=keep)
+    to 0, and a copy with ``invalid`` pixels raised to the dtype's maximum (so they never win).
+    ``keep`` None keeps every pixel, ``invalid`` None has none: the key itself serves, uncopied."""
+    low = key if keep is None else cv2.bitwise_and(key, key, mask=keep)
+    if invalid is None:
+        return low, low
     if key.dtype == np.uint16:
         invalid = np.multiply(invalid, _UINT8_TO_UINT16_ONES, dtype=np.uint16)  # 255 -> 65535
     return low, cv2.bitwise_or(low, invalid)
@@ -225,14 +229,10 @@ def _edges_one_class(class_id: int, shape: tuple[int, ...], instance: np.ndarray
     instances = _narrow_unsigned(instance)
     if instances is None:
         return None
-    if crowd == "region":  # every pixel is valid and a thing: compare the ids as they are
-        kernel = disk(r)
-        differs = cv2.compare(cv2.dilate(instances, kernel), cv2.erode(instances, kernel), cv2.CMP_NE)
-        return cv2.bitwise_and(differs, EDGE)
-    invalid = cv2.compare(instances, 0, cv2.CMP_EQ)
-    thing = np.full(shape, _MASK_ON, dtype=np.uint8)
-    edges = cv2.bitwise_and(_instance_differs(instances, thing, invalid, r), EDGE)
-    return cv2.bitwise_or(edges, invalid, dst=edges)
+    # every pixel is a thing; in "region" mode every pixel is valid too
+    invalid = cv2.compare(instances, 0, cv2.CMP_EQ) if crowd == "ignore" else None
+    edges = cv2.bitwise_and(_instance_differs(instances, None, invalid, r), EDGE)
+    return edges if invalid is None else cv2.bitwise_or(edges, invalid, dst=edges)
 
 
 def _thing_window(thing: np.ndarray, r: int) -> tuple[slice, slice] | None:
@@ -257,9 +257,11 @@ def _class_differs(classes: np.ndarray, invalid: np.ndarray, r: int) -> np.ndarr
     return cv2.compare(cv2.dilate(low, kernel), cv2.erode(high, kernel), cv2.CMP_NE)
 
 
-def _instance_differs(instances: np.ndarray, thing: np.ndarray, invalid: np.ndarray, r: int) -> np.ndarray:
+def _instance_differs(instances: np.ndarray, thing: np.ndarray | None, invalid: np.ndarray | None,
+                      r: int) -> np.ndarray:
     """255 where a valid neighbour has another effective instance id (stuff pixels count as 0;
-    crowd-ignored pixels hold 0 already)."""
+    crowd-ignored pixels hold 0 already). ``thing`` None: every pixel is a thing; ``invalid``
+    None: no pixel is invalid."""
     kernel = disk(r)
     low, high = _masked_low_high(instances, thing, invalid)
     return cv2.compare(cv2.dilate(low, kernel), cv2.erode(high, kernel), cv2.CMP_NE)

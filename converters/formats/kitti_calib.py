@@ -61,12 +61,9 @@ def _lines(path: PathLike) -> dict[str, str]:
 def _projection(path: PathLike, lines: Mapping[str, str], key: str) -> list[float]:
     if key not in lines:
         raise FormatError(path, f"no {key}: line (the {PROJECTION_VALUES} values of a 3 x 4 projection matrix)")
-    tokens = lines[key].split()
-    try:
-        values = [float(token) for token in tokens]
-    except ValueError:
-        bad = next(t for t in tokens if not _is_number(t))
-        raise FormatError(path, f"{key}: {bad!r} is not a number") from None
+    values, bad = _numbers(lines[key])
+    if bad is not None:
+        raise FormatError(path, f"{key}: {bad!r} is not a number")
     if len(values) != PROJECTION_VALUES:
         raise FormatError(path, f"{key}: {len(values)} values, expected {PROJECTION_VALUES} (a 3 x 4 matrix)")
     if not all(math.isfinite(v) for v in values):
@@ -74,12 +71,16 @@ def _projection(path: PathLike, lines: Mapping[str, str], key: str) -> list[floa
     return values
 
 
-def _is_number(token: str) -> bool:
-    try:
-        float(token)
-    except ValueError:
-        return False
-    return True
+def _numbers(text: str) -> tuple[list[float], str | None]:
+    """The whitespace-separated numbers of a line's values, and its first token that is not one
+    (None when every token is a number)."""
+    values = []
+    for token in text.split():
+        try:
+            values.append(float(token))
+        except ValueError:
+            return values, token
+    return values, None
 
 
 def read_kitti_calib_values(path: PathLike) -> dict[str, np.ndarray]:
@@ -87,9 +88,9 @@ def read_kitti_calib_values(path: PathLike) -> dict[str, np.ndarray]:
     such as ``calib_time`` are left out)."""
     values = {}
     for key, text in _lines(path).items():
-        tokens = text.split()
-        if tokens and all(_is_number(token) for token in tokens):
-            values[key] = np.array([float(token) for token in tokens])
+        numbers, bad = _numbers(text)
+        if numbers and bad is None:
+            values[key] = np.array(numbers)
     return values
 
 
