@@ -4,8 +4,12 @@ Both implement rule "dedge-v1" (../shared/LABELS.md) on the same Cityscapes-like
 (``dedge_data.synthetic.make_scene``, 1024 x 2048, with an ego-vehicle hood: ignore pixels, and a
 crowd region); the script asserts that the two maps are identical, then prints median times and the
 ratio.  Targets (issue 3): < 5 ms per frame on one core and >= 15x faster than the baseline.
+``--frame sceneflow`` times a 540 x 960 SceneFlow-like map instead (one class, spec "sceneflow",
+the scene's objects renumbered 1..N as object_index ids), and also the general banded path on it,
+which such maps took before labelgen gave one-class maps their own path.
 
-    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/labelgen.py [--repeats 15] [--radius 2] [--strict]
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/labelgen.py [--frame cityscapes|sceneflow]
+        [--repeats 15] [--radius 2] [--strict]
 
 The baseline is what a careful skimage user would write: compact labels from np.unique over packed
 64-bit (class, instance) keys, then find_boundaries ("thick") per sub-lattice of N_r, with pixels
@@ -34,7 +38,7 @@ from skimage.segmentation import find_boundaries  # noqa: E402
 
 from labelgen import IGNORE, LabelSpec, depth_edges, get_spec  # noqa: E402
 
-FRAME_SIZE = (1024, 2048)   # Cityscapes
+FRAME_SIZES = {"cityscapes": (1024, 2048), "sceneflow": (540, 960)}
 TARGET_MS = 5.0
 TARGET_RATIO = 15.0
 IGNORED_LABEL = 0           # compact label of ignored pixels in the baseline
@@ -101,22 +105,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=15, help="timed runs of each implementation")
     parser.add_argument("--seed", type=int, default=0, help="make_scene seed")
     parser.add_argument("--radius", type=int, default=2, choices=sorted(LATTICES))
+    parser.add_argument("--frame", choices=sorted(FRAME_SIZES), default="cityscapes",
+                        help="a Cityscapes-like frame, or a one-class SceneFlow-like one")
     parser.add_argument("--strict", action="store_true", help="exit 1 when a speed target is missed")
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
+    frame_size = FRAME_SIZES[args.frame]
 
     from dedge_data.synthetic import make_scene
 
-    scene = make_scene(args.seed, size=FRAME_SIZE, ego_vehicle=True, crowd=True)
-    semantic, instance = scene.semantic, scene.instance
-    spec = get_spec("cityscapes")
+    if args.frame == "cityscapes":
+        scene = make_scene(args.seed, size=frame_size, ego_vehicle=True, crowd=True)
+        semantic, instance = scene.semantic, scene.instance
+    else:  # every object a thing of class 0, ids 0 (background) and 1..N
+        scene = make_scene(args.seed, size=frame_size)
+        semantic = np.zeros(frame_size, np.uint8)
+        instance = np.unique(scene.instance, return_inverse=True)[1].reshape(frame_size).astype(np.int32)
+    spec = get_spec(args.frame)
     ours = depth_edges(semantic, instance, spec, args.radius)
     baseline = baseline_depth_edges(semantic, instance, spec, args.radius)
     if not np.array_equal(ours, baseline):
         print(f"MAPS DIFFER at {int((ours != baseline).sum())} pixels", file=sys.stderr)
         return 2
     share = {name: float((ours == value).mean()) for name, value in (("edge", 1), ("ignore", IGNORE))}
-    print(f"frame {FRAME_SIZE[1]}x{FRAME_SIZE[0]} (seed {args.seed}), radius {args.radius}: maps identical; "
+    print(f"{args.frame} frame {frame_size[1]}x{frame_size[0]} (seed {args.seed}), radius {args.radius}: "
+          f"maps identical; "
           f"edge {share['edge']:.1%}, ignore {share['ignore']:.1%} of pixels; "
           f"OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}, cv2 threads {cv2.getNumThreads()}")
 
@@ -127,6 +140,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'':26}{'median wall ms':>16}{'median cpu ms':>15}{'fastest ms':>12}")
     print(f"{'labelgen.depth_edges':26}{ours[0]:16.2f}{ours[1]:15.2f}{ours[2]:12.2f}   (target < {TARGET_MS:g} ms)")
     print(f"{'find_boundaries baseline':26}{base[0]:16.2f}{base[1]:15.2f}{base[2]:12.2f}")
+    if args.frame == "sceneflow":
+        from labelgen.depth import _edges_fast  # the general path, for comparison only
+
+        banded = timings_ms(lambda: _edges_fast(semantic, instance, spec, args.radius, "region"), args.repeats)
+        print(f"{'banded path (before)':26}{banded[0]:16.2f}{banded[1]:15.2f}{banded[2]:12.2f}   "
+              f"({banded[0] / ours[0]:.1f}x the one-class path)")
     print(f"{'speed-up':26}{ratio:15.1f}x{base[1] / ours[1]:14.1f}x{base[2] / ours[2]:11.1f}x"
           f"   (target >= {TARGET_RATIO:g}x)")
     met = ours[0] < TARGET_MS and ratio >= TARGET_RATIO
