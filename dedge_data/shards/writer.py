@@ -41,9 +41,9 @@ REQUIRED_ATTRS = ("dataset", "split")
 # ``attrs[name] = text`` writes (reader unchanged), made with the low-level API at a third of
 # the cost, since every sample has about ten of them.
 TEXT_DTYPE = h5py.string_dtype("utf-8")
-# HDF5 1.10 file-format objects (a fixed-array chunk index per dataset, compact groups): about 4 %
-# less ShardWriter time per SceneFlow sample than the 1.8-compatible default (best of 5, same
-# run); every HDF5 since 1.10 (2016) reads them. Pinned, not "latest", so the objects do not
+# HDF5 1.10 file-format objects (a fixed-array chunk index per dataset, compact groups): a few per
+# cent less ShardWriter time per SceneFlow sample than the 1.8-compatible default in a one-off
+# timing; every HDF5 since 1.10 (2016) reads them. Pinned, not "latest", so the objects do not
 # change with the installed library.
 HDF5_LIBVER = ("v110", "v110")
 
