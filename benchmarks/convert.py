@@ -9,9 +9,11 @@ A synthetic raw tree (``dedge_data.synthetic.write_tree``, full-size frames) is
    write, sha256, sidecars, manifest), pinned to one core like step 1;
 3. converted with two workers, unpinned;
 4. a split smaller than one shard (``--small-samples`` KITTI 2015 frames, the default shard size,
-   so one shard) converted with one and with two workers: the workers then decode samples for the
-   one writer (docs/format.md, "How work is split"). Both worker counts must give byte-identical
-   shards, in this phase and in phase 3; the script checks the sha256 of every shard.
+   so one shard) converted with one and with two workers: the workers then decode, check and
+   compress samples for the one writer (docs/format.md, "How work is split"). Both worker counts
+   must give byte-identical shards, in this phase and in phase 3; the script checks the sha256 of
+   every shard. The steps of that layout are also timed alone on one core, and from them the
+   script prints the most 2 workers could gain on 2 idle cores (its ceiling).
 
 Targets (issue 4): convert <= 1.5x decode per sample; 2 workers >= 1.7x faster than 1, with
 many shards and (issue 20) with one. The
@@ -62,8 +64,11 @@ from converters.formats.sceneflow import read_index_pfm
 from converters.formats.vkitti2 import (read_vkitti2_calib, read_vkitti2_classes, read_vkitti2_depth,
                                         read_vkitti2_instance)
 from converters.edges import edge_map
-from converters.pipeline import ConvertOptions, run_conversion
+from converters import handoff
+from converters.pipeline import ConvertOptions, convert_sample, encode_sample, run_conversion
 from dedge_data.shards import Manifest, ShardWriter
+from dedge_data.shards.encoder import SampleEncoder
+from labelgen.values import DEFAULT_RADIUS
 
 # Full frame sizes (H, W) of each dataset
 FRAME_SIZES = {"sceneflow": (540, 960), "kitti2015": (375, 1242), "kitti2012": (375, 1242),
@@ -139,6 +144,48 @@ def stage_breakdown(dataset: str, refs, out: Path, compression: str,
         start = time.perf_counter()
     totals["close"] = time.perf_counter() - start
     return {stage: 1000 * seconds / len(refs) for stage, seconds in totals.items()}
+
+
+def one_shard_costs(dataset: str, refs, out: Path, compression: str) -> dict[str, float]:
+    """Milliseconds of each step of the one-shard layout, timed in this process on one core.
+
+    ``worker``: what a pool worker does per sample (convert_sample, encode into a handoff file);
+    ``writer``: what the writing process does per sample (handoff.receive, add_encoded);
+    ``one_process``: convert_sample + ShardWriter.add, a 1-worker run's per-sample cost;
+    ``close``: the shard's close, fsync, sha256 and sidecar, per shard (it ends both runs).
+    """
+    converter = registry.get(dataset)
+    totals = dict.fromkeys(("worker", "writer", "one_process"), 0.0)
+    with ShardWriter(out / "one-process.h5", compression=compression) as plain:
+        encoder = SampleEncoder(plain.settings)
+        with ShardWriter(out / "encoded.h5", compression=compression) as writer:
+            for ref in refs:
+                start = time.perf_counter()
+                raw = convert_sample(dataset, converter, ref, DEFAULT_RADIUS)
+                converted = time.perf_counter()
+                encoded = encode_sample(encoder, ref, raw, handoff.new_file())
+                sent = time.perf_counter()
+                writer.add_encoded(encoded, handoff.receive(encoded))
+                placed = time.perf_counter()
+                plain.add(ref.key, raw.arrays, raw.attrs)
+                totals["one_process"] += converted - start + time.perf_counter() - placed
+                totals["worker"] += sent - start
+                totals["writer"] += placed - sent
+            start = time.perf_counter()
+        close_s = time.perf_counter() - start
+    costs = {step: 1000 * seconds / len(refs) for step, seconds in totals.items()}
+    costs["close"] = 1000 * close_s
+    return costs
+
+
+def one_shard_ceiling(costs: dict[str, float], samples: int) -> float:
+    """The most 2 workers can gain over 1 on one shard of ``samples`` on 2 idle cores, from the
+    step costs: both runs end with the serial close; with 2 workers all other work (the workers'
+    and the writer's) shares the two cores. Pool start-up and the last sample, when one worker
+    has nothing left, are not counted, so a measured run stays below it."""
+    one = samples * costs["one_process"] + costs["close"]
+    two = samples * (costs["worker"] + costs["writer"]) / 2 + costs["close"]
+    return one / two
 
 
 def writer_ms(stages: dict[str, float]) -> float:
@@ -247,8 +294,9 @@ def main(dataset: str, samples: int, repeats: int, compression: str, small_sampl
             options = ConvertOptions(workers=workers, compression=compression, progress=False)
             return converter_run("small", SMALL_SPLIT_DATASET, small_root, options)
 
-        control = control_speedup()
+        controls: list[float] = []  # measured in every round: the load from elsewhere varies
         best, best_cpu = interleaved_best(repeats, {
+            "control": (all_cores, lambda: controls.append(control_speedup())),
             "decode": (one_core, lambda: decode_files(dataset, refs)),
             "convert1_core": (one_core, convert(1)),
             "convert1": (all_cores, convert(1)),
@@ -261,6 +309,14 @@ def main(dataset: str, samples: int, repeats: int, compression: str, small_sampl
         written = len(Manifest.load(out).samples)
         assert written == small_samples, f"the last conversion wrote {written} of {small_samples} samples"
         os.sched_setaffinity(0, one_core)
+        small_refs = registry.get(SMALL_SPLIT_DATASET).enumerate(small_root, SPLITS[SMALL_SPLIT_DATASET])
+        small_costs: dict[str, float] = {}
+        for _ in range(repeats):
+            fresh()
+            out.mkdir()
+            timed = one_shard_costs(SMALL_SPLIT_DATASET, small_refs[:16], out, compression)
+            if not small_costs or timed["worker"] + timed["writer"] < small_costs["worker"] + small_costs["writer"]:
+                small_costs = timed
         stages, unchecked = {}, {}
         for _ in range(repeats):   # with and without the checksum take turns; each keeps its best
             for checksum, best_stages in ((True, stages), (False, unchecked)):
@@ -286,13 +342,15 @@ def main(dataset: str, samples: int, repeats: int, compression: str, small_sampl
         "speedup_2_over_1": convert1_free_s / convert2_s,
         "small_split": {"dataset": SMALL_SPLIT_DATASET, "samples": small_samples, "shards": 1,
                         "convert_1_worker_s": best["small1"], "convert_2_workers_s": best["small2"],
-                        "speedup_2_over_1": best["small1"] / best["small2"]},
+                        "speedup_2_over_1": best["small1"] / best["small2"],
+                        "step_ms": small_costs,
+                        "ceiling_2_idle_cores": one_shard_ceiling(small_costs, small_samples)},
         "byte_identical_across_workers": True,
         "stages_ms_per_sample": stages,
         "stages_ms_per_sample_without_checksum": unchecked,
         "writer_over_decode": writer_ms(stages) / (1000 * decode_s / samples),
         "checksum_writer_ratio": writer_ms(stages) / writer_ms(unchecked),
-        "control_speedup_2_busy_processes": control,
+        "control_speedup_2_busy_processes": controls,
     }
     click.echo(f"{dataset} {FRAME_SIZES[dataset][1]}x{FRAME_SIZES[dataset][0]}, {samples} samples, "
                f"best of {repeats}, {len(all_cores)} core(s) visible, load average "
@@ -312,8 +370,13 @@ def main(dataset: str, samples: int, repeats: int, compression: str, small_sampl
     click.echo(f"one shard ({small_samples} {SMALL_SPLIT_DATASET} frames): 1 worker {small['convert_1_worker_s']:.2f} s, "
                f"2 workers {small['convert_2_workers_s']:.2f} s: {small['speedup_2_over_1']:.2f}x   "
                f"(target >= {TARGET_SPEEDUP_2_WORKERS}x)")
+    click.echo(f"  steps, 1 core (ms/sample): worker {small_costs['worker']:.1f} (convert, encode, hand over), "
+               f"writer {small_costs['writer']:.1f} (receive, place chunks), 1 process "
+               f"{small_costs['one_process']:.1f}; close {small_costs['close']:.0f} ms per shard")
+    click.echo(f"  ceiling on 2 idle cores from those steps: {small['ceiling_2_idle_cores']:.2f}x")
     click.echo("shards byte-identical for 1 and 2 workers, many shards and one shard: yes (sha256 checked)")
-    click.echo(f"control: 2 busy processes {control:.2f}x faster than 1 (the best any 2 workers can do now)")
+    click.echo(f"control: 2 busy processes {min(controls):.2f}-{max(controls):.2f}x faster than 1 over the "
+               "rounds (the best any 2 workers could do then)")
     click.echo("stages, 1 core (ms/sample): " + ", ".join(f"{k} {v:.1f}" for k, v in stages.items()))
     click.echo(f"floor: writing alone (write + close) is {figures['writer_over_decode']:.2f}x decode, so "
                f"convert / decode >= {1 + figures['writer_over_decode']:.2f}x before edge and other derived maps")

@@ -29,8 +29,8 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
+import dataclasses
 import errno
-import functools
 import logging
 import multiprocessing
 import os
@@ -64,6 +64,8 @@ from dedge_data.shards.manifest import (
     sidecar_path,
     write_json_atomic,
 )
+from dedge_data.shards.encoded import EncodedSample, WriteSettings
+from dedge_data.shards.encoder import SampleEncoder
 from dedge_data.shards.writer import written_format_version
 from labelgen.neighbourhood import MAX_RADIUS
 from labelgen.values import DEFAULT_RADIUS
@@ -87,8 +89,9 @@ TEMPORARY_PATTERNS = (f"*{PARTIAL_SUFFIX}", f"*{TEMP_SUFFIX}")
 DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
 SHARD_SUFFIX = ".h5"
 PROGRESS_POLL_S = 0.2  # how often the main process moves the bar while workers convert
-# Samples decoded ahead of the writer per worker, when workers share one shard: enough that none
-# waits while the writer is busy, few enough to bound memory (a SceneFlow sample is ~11 MB).
+# Samples prepared ahead of the writer per worker, when workers share one shard: enough that none
+# waits while the writer is busy, few enough to bound memory (an encoded SceneFlow sample is a few
+# MB of compressed chunks, ~11 MB of decoded arrays while it is being prepared).
 SAMPLES_AHEAD_PER_WORKER = 2
 
 
@@ -143,6 +146,11 @@ class ShardTask:
     compression: str  # concrete (resolved) compression name
     on_error: str
     chunk_checksums: bool = True
+
+    @property
+    def settings(self) -> WriteSettings:
+        """The settings its shard is written with (what decides the bytes of its chunks)."""
+        return WriteSettings(self.compression, self.chunk_checksums)
 
 
 @dataclass
@@ -206,7 +214,20 @@ def _add(writer: ShardWriter, ref: SampleRef, raw: RawSample) -> None:
     try:
         writer.add(ref.key, raw.arrays, raw.attrs)
     except schema.SchemaError as err:
-        raise SampleError(ref.key, _blame(raw, err.problems[0]), "; ".join(err.problems)) from err
+        raise _schema_failure(ref, raw, err) from err
+
+
+def encode_sample(encoder: SampleEncoder, ref: SampleRef, raw: RawSample, file: str | os.PathLike[str]) -> EncodedSample:
+    """Check and compress a converted sample into ``file`` for its shard's writer (in a pool
+    worker); a schema problem names the source file, as in :func:`_add`."""
+    try:
+        return encoder.encode(ref.key, raw.arrays, raw.attrs, file)
+    except schema.SchemaError as err:
+        raise _schema_failure(ref, raw, err) from err
+
+
+def _schema_failure(ref: SampleRef, raw: RawSample, err: schema.SchemaError) -> SampleError:
+    return SampleError(ref.key, _blame(raw, err.problems[0]), "; ".join(err.problems))
 
 
 def _check_sizes(ref: SampleRef, raw: RawSample) -> None:
@@ -227,23 +248,26 @@ def _blame(raw: RawSample, problem: str) -> str:
 
 
 def write_shard(task: ShardTask, out_dir: str, on_sample: Callable[[], None] | None = None,
-                decode: Callable[[SampleRef], RawSample] | None = None) -> ShardRecord:
+                encoded: Callable[[SampleRef], tuple[EncodedSample, memoryview]] | None = None
+                ) -> ShardRecord:
     """Convert and write one shard; returns its record (also saved as the sidecar).
 
     Runs in this process, a worker process or on a Dask worker: it gets only picklable arguments
-    and rebuilds the converter from its registered name. ``decode`` (default: decode here) gives
-    the converted sample of a ref, or raises its SampleError; the samples are written in the
-    plan's order whoever decodes them, so the shard's bytes never depend on how work was split.
+    and rebuilds the converter from its registered name. ``encoded`` (default: convert and write
+    here) gives the sample of a ref converted and encoded elsewhere, with its encoded file's
+    bytes, or raises its SampleError;
+    the samples are written in the plan's order whoever prepares them, and an encoded sample is
+    written as the same bytes, so the shard's bytes never depend on how work was split.
     """
-    if decode is None:
-        converter = registry.get(task.dataset)
-        decode = functools.partial(convert_sample, task.dataset, converter,
-                                   edge_radius=task.edge_radius)
+    converter = registry.get(task.dataset) if encoded is None else None
     with ShardWriter(Path(out_dir) / task.file, compression=task.compression,
                      checksum=task.chunk_checksums) as writer:
         for ref in task.refs:
             try:
-                _add(writer, ref, decode(ref))
+                if encoded is None:
+                    _add(writer, ref, convert_sample(task.dataset, converter, ref, task.edge_radius))
+                else:
+                    writer.add_encoded(*encoded(ref))
             except SampleError as err:
                 if task.on_error == "fail":
                     raise
@@ -639,6 +663,7 @@ def _run_in_pool(
 
 
 _worker_converters: dict[str, DatasetConverter] = {}  # one per dataset: made before the pool forks, or on first use
+_worker_encoders: dict[WriteSettings, SampleEncoder] = {}  # one per shard settings, in each worker
 
 
 def _worker_converter(dataset: str) -> DatasetConverter:
@@ -648,23 +673,35 @@ def _worker_converter(dataset: str) -> DatasetConverter:
     return converter
 
 
-def _convert_in_pool(dataset: str, ref: SampleRef, edge_radius: int) -> handoff.Handoff:
-    return handoff.send(convert_sample(dataset, _worker_converter(dataset), ref, edge_radius))
+def _worker_encoder(settings: WriteSettings) -> SampleEncoder:
+    encoder = _worker_encoders.get(settings)
+    if encoder is None:
+        encoder = _worker_encoders[settings] = SampleEncoder(settings)
+    return encoder
+
+
+def _prepare_in_pool(task: ShardTask, ref: SampleRef) -> EncodedSample:
+    """In a pool worker: convert, check and compress one sample into a handoff file."""
+    raw = convert_sample(task.dataset, _worker_converter(task.dataset), ref, task.edge_radius)
+    return encode_sample(_worker_encoder(task.settings), ref, raw, handoff.new_file())
 
 
 class _SampleFeed:
-    """Samples decoded in a process pool, ``depth`` ahead of the writer, in the plan's order.
+    """Samples converted and encoded in a process pool, ``depth`` ahead of the writer, in the
+    plan's order.
 
-    ``decode(ref)`` must be called for the refs in plan order; each call hands back that
-    sample's result (or raises its SampleError) and submits the next one, across shard
-    boundaries, so the workers never wait for the writer to open the next shard. The arrays
-    come through shared memory (converters.handoff), not the pool's pipe; ``close()`` removes
-    those of samples decoded but never taken (a run that stops early).
+    ``encoded(ref)`` must be called for the refs in plan order; each call hands back that
+    sample (or raises its SampleError) and submits the next one, across shard boundaries, so
+    the workers never wait for the writer to open the next shard. The chunks come through
+    shared memory (converters.handoff), not the pool's pipe; ``close()`` removes those of
+    samples prepared but never taken (a run that stops early).
     """
 
     def __init__(self, pool: concurrent.futures.Executor, tasks: Sequence[ShardTask], depth: int):
         self._pool = pool
-        self._plan = iter([(task, ref) for task in tasks for ref in task.refs])
+        # each sample goes with its task's settings but not the task's other refs (pickled per sample)
+        headers = [dataclasses.replace(task, refs=()) for task in tasks]
+        self._plan = iter([(header, ref) for task, header in zip(tasks, headers) for ref in task.refs])
         self._depth = depth
         self._in_flight: collections.deque[tuple[str, concurrent.futures.Future]] = collections.deque()
         self._top_up()
@@ -675,17 +712,18 @@ class _SampleFeed:
             if item is None:
                 return
             task, ref = item
-            future = self._pool.submit(_convert_in_pool, task.dataset, ref, task.edge_radius)
+            future = self._pool.submit(_prepare_in_pool, task, ref)
             self._in_flight.append((ref.key, future))
 
-    def decode(self, ref: SampleRef) -> RawSample:
+    def encoded(self, ref: SampleRef) -> tuple[EncodedSample, memoryview]:
         key, future = self._in_flight.popleft()
         assert key == ref.key, f"sample feed out of order: {key} for {ref.key}"
         self._top_up()
-        return handoff.receive(future.result())
+        sample = future.result()
+        return sample, handoff.receive(sample)
 
     def close(self) -> None:
-        """After the pool has shut down: discard every decoded sample that was never taken."""
+        """After the pool has shut down: discard every prepared sample that was never taken."""
         while self._in_flight:
             _, future = self._in_flight.popleft()
             if future.done() and not future.cancelled() and future.exception() is None:
@@ -695,15 +733,17 @@ class _SampleFeed:
 def _run_samples_in_pool(
     tasks: Sequence[ShardTask], out_dir: Path, workers: int, bar: tqdm
 ) -> Iterator[tuple[ShardTask, ShardRecord]]:
-    """Fewer shards than workers: decode samples in the pool, write each shard here, in order.
+    """Fewer shards than workers: prepare samples in the pool, write each shard here, in order.
 
     A shard-parallel pool would leave workers idle (a 200-frame KITTI split is one shard), so
-    the workers decode and label samples (most of a sample's cost) while this process writes
-    them (compression, HDF5, sha256), one shard after another, exactly as one process would.
+    the workers decode, label, check and compress samples (all but a few per cent of a sample's
+    cost) while this process places their chunks (HDF5 metadata, sha256), one shard after
+    another, as the same bytes one process would write.
     """
-    handoff.sweep_stale()  # samples that killed runs decoded but never wrote
+    handoff.sweep_stale()  # samples that killed runs prepared but never wrote
     for task in tasks:  # made (their modules imported) once here, inherited by the forked workers
         _worker_converter(task.dataset)
+        _worker_encoder(task.settings)
     context = multiprocessing.get_context()
     with concurrent.futures.ProcessPoolExecutor(
             max_workers=workers, mp_context=context, initializer=die_with_parent,
@@ -712,7 +752,7 @@ def _run_samples_in_pool(
         try:
             for task in tasks:
                 yield task, write_shard(task, str(out_dir), on_sample=lambda: bar.update(1),
-                                        decode=feed.decode)
+                                        encoded=feed.encoded)
         except BaseException:
             pool.shutdown(wait=True, cancel_futures=True)
             feed.close()  # after the shutdown: every sample still in flight has ended

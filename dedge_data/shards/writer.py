@@ -18,6 +18,7 @@ Inside the file (format version 3, see docs/format.md; HDF5 paged aggregation in
 from __future__ import annotations
 
 import concurrent.futures
+import itertools
 import json
 import os
 from collections.abc import Mapping
@@ -32,6 +33,7 @@ from h5py import h5a, h5d, h5s, h5t
 from dedge_data import __version__, schema
 from dedge_data.shards import layout
 from dedge_data.files import fsync_directory
+from dedge_data.shards.encoded import EncodedField, EncodedSample, WriteSettings
 from dedge_data.shards.stamps import clear_superblock_times
 from dedge_data.shards.manifest import (
     FORMAT_NAME, FORMAT_VERSION, KEYS_DATASET, PARTIAL_SUFFIX, SampleEntry, ShardRecord, SkippedSample,
@@ -89,6 +91,13 @@ def check_key(key: str) -> str:
     return key
 
 
+def check_sample_attrs(attrs: Mapping[str, Any], where: str) -> None:
+    """Every sample names its dataset and split (the manifest indexes them)."""
+    missing = [name for name in REQUIRED_ATTRS if not isinstance(attrs.get(name), str)]
+    if missing:
+        raise ValueError(f"{where}: attrs must give {missing} as strings")
+
+
 def _ancestors(key: str) -> list[str]:
     """``"a/b/c"`` -> ``["a", "a/b"]``: the groups that hold a sample's group."""
     parts = key.split("/")
@@ -136,6 +145,16 @@ def sync_and_hash(path: Path) -> tuple[int, str]:
         return os.fstat(stream.fileno()).st_size, digest
 
 
+_memory_files = itertools.count()
+
+
+def in_memory_file(purpose: str) -> h5py.File:
+    """A new HDF5 file that lives in this process's memory only (never on disk), written with the
+    shard's file-format objects and, like a shard, without a raw-data chunk cache."""
+    return h5py.File(f"dedge-{purpose}-{os.getpid()}-{next(_memory_files)}", "w", driver="core",
+                     backing_store=False, block_size=1 << 20, rdcc_nbytes=0, libver=HDF5_LIBVER)
+
+
 def constant_value(array: np.ndarray) -> int | None:
     """The single value of a one-byte array holding only that value (a dense ``valid`` mask, an
     all-ignore ``edge`` map), else None. Wider arrays are never checked: a constant disparity or
@@ -149,55 +168,87 @@ def constant_value(array: np.ndarray) -> int | None:
     return int(first) if array.min() == first == array.max() else None
 
 
-class _DatasetFactory:
-    """Writes a sample's arrays as chunked, compressed datasets.
+class DatasetFactory:
+    """Creates a shard's chunked, compressed datasets, from a sample's arrays or from chunks a
+    :class:`~dedge_data.shards.encoder.SampleEncoder` compressed elsewhere.
 
-    The first array of each (shape, dtype) is created by h5py (which checks the filter and
-    builds the creation property list); later ones reuse a copy of that list, its type and its
-    dataspace through the low-level API. The file bytes are the same; per-dataset setup, which
-    a shard repeats for ~10 fields x every sample, costs about half as much.
+    Every dataset of one (shape, dtype) is created through the low-level API from one copy of a
+    creation property list that h5py built once (it checks the filter and fills in the
+    pipeline), in a scratch in-memory file: per-dataset setup, which a shard repeats for ~10
+    fields x every sample, costs about half as much as h5py's, and the list depends only on the
+    shape, the dtype and the writer's settings, never on the samples written before. So a chunk
+    compressed in another process, through a list made the same way, holds the bytes this
+    process would have written.
 
     A constant one-byte array is stored as the dataset's fill value with no chunks at all: HDF5
     returns the fill value for every read of unwritten chunks, so readers see the same array,
-    and nothing is compressed, written or hashed for it.
+    and nothing is compressed, written or hashed for it. Every other dataset keeps HDF5's
+    default fill value (0), which is also what pads its edge chunks.
 
     ``filters`` may include ``fletcher32=True``: h5py puts the checksum after the compression
     filter, so it covers the bytes on disk, and the copied property lists carry it along.
     """
 
     def __init__(self, filters: Mapping[str, Any], chunk_rows: int | None, chunk_cols: int | None):
-        self._filters = dict(filters)
-        self._chunk_rows = chunk_rows
-        self._chunk_cols = chunk_cols
-        self._made: dict[tuple[tuple[int, ...], str], tuple[Any, Any, Any]] = {}
+        self.filters = dict(filters)
+        self.chunk_rows = chunk_rows
+        self.chunk_cols = chunk_cols
+        self._templates: dict[tuple[tuple[int, ...], str], tuple[Any, Any, Any]] = {}
+        self._scratch: h5py.File | None = None
+
+    def chunk_shape(self, shape: tuple[int, ...]) -> tuple[int, ...]:
+        """The tile shape of an array of ``shape`` (H x W or H x W x C) in this writer's shards."""
+        channels = shape[2] if len(shape) == 3 else None
+        return layout.chunk_shape(shape[0], shape[1], channels, chunk_rows=self.chunk_rows,
+                                  chunk_cols=self.chunk_cols)
+
+    def _template(self, shape: tuple[int, ...], dtype: str) -> tuple[Any, Any, Any]:
+        made = self._templates.get((shape, dtype))
+        if made is None:
+            if self._scratch is None:
+                self._scratch = in_memory_file("templates")
+            template = self._scratch.create_dataset(
+                f"t{len(self._templates)}", shape=shape, dtype=dtype, chunks=self.chunk_shape(shape),
+                track_times=False, **self.filters)
+            made = self._templates[(shape, dtype)] = (
+                template.id.get_create_plist(), template.id.get_type(), template.id.get_space())
+        return made
+
+    def close(self) -> None:
+        """Close the scratch file of the templates (their property lists stay usable)."""
+        if self._scratch is not None:
+            self._scratch.close()
+            self._scratch = None
+
+    def create(self, group: h5py.Group, name: str, shape: tuple[int, ...], dtype: str,
+               constant: int | None) -> h5d.DatasetID:
+        """A new dataset ``name`` in ``group``; ``constant``: its fill value, else None. The
+        caller closes it."""
+        creation, datatype, space = self._template(shape, dtype)
+        if constant is not None:
+            creation = creation.copy()
+            creation.set_fill_value(np.array(constant, dtype=dtype))
+        return h5d.create(group.id, name.encode("utf-8"), datatype, space, dcpl=creation)
 
     def write(self, group: h5py.Group, name: str, array: np.ndarray) -> None:
         """Create dataset ``name`` in ``group`` holding ``array`` (C-contiguous, on-disk dtype)."""
         constant = constant_value(array)
-        key = (array.shape, array.dtype.str)
-        made = self._made.get(key)
-        if made is None:
-            height, width = array.shape[:2]
-            channels = array.shape[2] if array.ndim == 3 else None
-            chunks = layout.chunk_shape(height, width, channels, chunk_rows=self._chunk_rows,
-                                        chunk_cols=self._chunk_cols)
-            # The fill value of this template is irrelevant to later datasets: they are either
-            # written in full or given their own fill value below.
-            dataset = group.create_dataset(name, shape=array.shape, dtype=array.dtype,
-                                           data=None if constant is not None else array,
-                                           fillvalue=constant, chunks=chunks, track_times=False,
-                                           **self._filters)
-            self._made[key] = (dataset.id.get_create_plist(), dataset.id.get_type(),
-                               dataset.id.get_space())
-            return
-        creation, datatype, space = made
-        if constant is not None:
-            creation = creation.copy()
-            creation.set_fill_value(np.array(constant, dtype=array.dtype))
-        dataset_id = h5d.create(group.id, name.encode("utf-8"), datatype, space, dcpl=creation)
+        dataset_id = self.create(group, name, array.shape, array.dtype.str, constant)
         try:
             if constant is None:
                 dataset_id.write(h5s.ALL, h5s.ALL, array)
+        finally:
+            dataset_id.close()
+
+    def write_chunks(self, group: h5py.Group, field: EncodedField, image: memoryview) -> None:
+        """Create the dataset of an encoded field and place its compressed chunks, taken from
+        ``image`` (its encoded file's bytes), in the order HDF5 writes a whole array's
+        (row-major), so the file's layout is the same too."""
+        dataset_id = self.create(group, field.name, field.shape, field.dtype, field.constant)
+        try:
+            for chunk in field.chunks:
+                dataset_id.write_direct_chunk(chunk.offset, image[chunk.start:chunk.start + chunk.size],
+                                              chunk.filter_mask)
         finally:
             dataset_id.close()
 
@@ -227,10 +278,8 @@ class ShardWriter:
         self.paged = paged and checksum   # version 1 stays what it was: unchecked, unpaged
         self.page_bytes = page_bytes
         self.format_version = written_format_version(checksum, self.paged)
-        filters = layout.compression_options(self.compression)
-        if checksum:
-            filters["fletcher32"] = True
-        self._datasets = _DatasetFactory(filters, chunk_rows, chunk_cols)
+        self.settings = WriteSettings(self.compression, checksum, chunk_rows, chunk_cols)
+        self._datasets = DatasetFactory(self.settings.filters(), chunk_rows, chunk_cols)
         self._file: h5py.File | None = None
         self._entries: list[SampleEntry] = []
         self._keys: set[str] = set()
@@ -273,19 +322,8 @@ class ShardWriter:
 
     def add(self, key: str, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -> None:
         """Validate one sample against the schema and write it as group ``key``."""
-        if self._file is None:
-            raise RuntimeError(f"{self.path}: ShardWriter.add outside its 'with' block")
-        check_key(key)
-        where = f"{self.path.name}:{key}"
-        if key in self._keys:
-            raise ValueError(f"{where}: sample key already in this shard")
-        ancestors = _ancestors(key)
-        if key in self._ancestors or any(a in self._keys for a in ancestors):
-            raise ValueError(f"{where}: a sample key may not lie inside another sample's group"
-                             " (one key is a prefix of the other)")
-        missing = [name for name in REQUIRED_ATTRS if not isinstance(attrs.get(name), str)]
-        if missing:
-            raise ValueError(f"{where}: attrs must give {missing} as strings")
+        where = self._check_new_key(key)
+        check_sample_attrs(attrs, where)
         height, width = schema.validate(arrays, where)
         encoded = encode_attrs(attrs, where)
         stored = schema.to_disk(arrays)
@@ -294,11 +332,52 @@ class ShardWriter:
         for name in fields:
             self._datasets.write(group, name, stored[name])
         write_text_attrs(group, encoded)
+        self._record(key, attrs["split"], attrs["dataset"], (height, width), fields)
+
+    def add_encoded(self, sample: EncodedSample, image: memoryview | None = None) -> None:
+        """Write a sample whose chunks a :class:`~dedge_data.shards.encoder.SampleEncoder`
+        compressed (in another process): the same bytes :meth:`add` writes for its arrays.
+
+        ``image``: the bytes of the sample's encoded file, if already mapped (default: mapped
+        here). The encoder checked the sample's values against the schema; here its names,
+        dtypes and shapes are checked again, and its settings against this writer's.
+        """
+        where = self._check_new_key(sample.key)
+        if sample.settings != self.settings:
+            raise ValueError(f"{where}: encoded with {sample.settings}, this shard is written with"
+                             f" {self.settings}")
+        problems = schema.structure_problems(sample.stand_ins())
+        if problems:
+            raise schema.SchemaError(where, problems)
+        if image is None:
+            image = sample.map_file()
+        group = self._file.create_group(sample.key)
+        for field in sample.fields:
+            self._datasets.write_chunks(group, field, image)
+        write_text_attrs(group, sample.attrs)
+        self._record(sample.key, sample.split, sample.dataset, sample.frame,
+                     [field.name for field in sample.fields])
+
+    def _check_new_key(self, key: str) -> str:
+        """Refuse a key that is malformed or collides with one already in this shard; returns
+        the ``shard:key`` that error messages name."""
+        if self._file is None:
+            raise RuntimeError(f"{self.path}: ShardWriter.add outside its 'with' block")
+        check_key(key)
+        where = f"{self.path.name}:{key}"
+        if key in self._keys:
+            raise ValueError(f"{where}: sample key already in this shard")
+        if key in self._ancestors or any(a in self._keys for a in _ancestors(key)):
+            raise ValueError(f"{where}: a sample key may not lie inside another sample's group"
+                             " (one key is a prefix of the other)")
+        return where
+
+    def _record(self, key: str, split: str, dataset: str, frame: tuple[int, int],
+                fields: list[str]) -> None:
         self._keys.add(key)
-        self._ancestors.update(ancestors)
-        self._entries.append(SampleEntry(key=key, shard=self.path.name, split=attrs["split"],
-                                         dataset=attrs["dataset"], shape=[height, width],
-                                         fields=fields))
+        self._ancestors.update(_ancestors(key))
+        self._entries.append(SampleEntry(key=key, shard=self.path.name, split=split,
+                                         dataset=dataset, shape=[frame[0], frame[1]], fields=fields))
 
     def skip(self, key: str, reason: str) -> None:
         """Record that sample ``key`` was left out of this shard, and why (kept in the sidecar)."""
@@ -311,6 +390,7 @@ class ShardWriter:
                                   dtype=h5py.string_dtype("utf-8"), track_times=False)
         self._file.close()
         self._file = None
+        self._datasets.close()
         if self.paged:
             clear_superblock_times(self.partial_path)   # else the bytes depend on the clock
         size, digest = sync_and_hash(self.partial_path)
@@ -333,5 +413,6 @@ class ShardWriter:
             pass
         finally:
             self._file = None
+            self._datasets.close()
             self.partial_path.unlink(missing_ok=True)
 

@@ -74,3 +74,28 @@ def test_the_bar_counts_samples_when_all_share_one_shard(raw, tmp_path, monkeypa
     convert(raw, tmp_path / "out", shard_size=N_SAMPLES, workers=2, progress=True)
     counts = [part.split("/")[0].rsplit(" ", 1)[-1] for part in stream.getvalue().split("\r") if "/7" in part]
     assert counts[0] == "0" and counts[-1] == "7" and len(set(counts)) == N_SAMPLES + 1
+
+
+def test_a_sample_the_schema_refuses_in_a_worker_names_its_file_as_with_one_process(raw, tmp_path, monkeypatch) -> None:
+    """The workers check and compress samples (dedge_data.shards.encoder): a schema problem found
+    there stops the run naming the source file, or is skipped, exactly as in one process."""
+    original = pipeline.convert_sample
+
+    def damaged(dataset, converter, ref, edge_radius):
+        converted = original(dataset, converter, ref, edge_radius)
+        if ref.key.endswith("000004_10"):
+            converted.arrays["valid"] = converted.arrays["valid"].astype("uint8") * 2
+        return converted
+
+    monkeypatch.setattr(pipeline, "convert_sample", damaged)  # forked workers inherit it
+    problem = r"^kitti2012/training/000004_10: training/disp_occ/000004_10.png: valid: \d+ value\(s\) outside \[0, 1\]"
+    with pytest.raises(ConversionError, match=problem):
+        convert(raw, tmp_path / "fail2", shard_size=N_SAMPLES, workers=2)
+    with pytest.raises(ConversionError, match=problem):
+        convert(raw, tmp_path / "fail1", shard_size=N_SAMPLES)
+    assert handoff_files() == []
+    one = convert(raw, tmp_path / "skip1", shard_size=N_SAMPLES, on_error="skip")
+    two = convert(raw, tmp_path / "skip2", shard_size=N_SAMPLES, on_error="skip", workers=2)
+    assert [s.reason for s in two.skipped] == [s.reason for s in one.skipped]
+    assert [s.key for s in two.skipped] == ["kitti2012/training/000004_10"]
+    assert shards(tmp_path / "skip2") == shards(tmp_path / "skip1")

@@ -1,8 +1,9 @@
-"""converters.handoff: decoded samples passed from pool workers to the writer through /dev/shm."""
+"""converters.handoff: encoded samples passed from pool workers to the writer through /dev/shm."""
 
 from __future__ import annotations
 
 import os
+import pickle
 import subprocess
 import sys
 from pathlib import Path
@@ -11,48 +12,63 @@ import numpy as np
 import pytest
 
 from converters import handoff
-from converters.base import RawSample
+from dedge_data.shards.encoded import EncodedSample, WriteSettings
+from dedge_data.shards.encoder import SampleEncoder
 
 
-def sample() -> RawSample:
+def encode(folder: Path) -> EncodedSample:
     rng = np.random.default_rng(0)
-    return RawSample(
-        arrays={"left": rng.integers(0, 256, (5, 7, 3), dtype=np.uint8),
-                "disp": rng.random((5, 7), dtype=np.float32),
-                "valid": rng.random((5, 7)) > 0.5,
-                "instance": rng.integers(-3, 9, (5, 7)).astype(np.int32)[:, ::-1]},  # not contiguous
-        attrs={"frame": "000003_10", "calibration": {"fx": 721.5}}, origin={"left": "image_2/000003_10.png"})
+    shape = (130, 300)
+    arrays = {"left": rng.integers(0, 256, (*shape, 3), dtype=np.uint8),
+              "right": rng.integers(0, 256, (*shape, 3), dtype=np.uint8),
+              "disp": rng.random(shape, dtype=np.float32) * 40,
+              "valid": np.ones(shape, bool),
+              "edge": rng.integers(0, 2, shape).astype(np.uint8)}
+    attrs = {"dataset": "kitti2015", "split": "training", "frame": "000003_10", "calibration": {"fx": 721.5}}
+    return SampleEncoder(WriteSettings("gzip")).encode("kitti2015/training/000003_10", arrays, attrs,
+                                                       handoff.new_file(folder))
 
 
-def test_a_sample_comes_back_equal_and_its_file_is_gone(tmp_path: Path) -> None:
-    raw = sample()
-    message = handoff.send(raw, tmp_path)
-    assert Path(message.path).parent == tmp_path and Path(message.path).is_file()
-    back = handoff.receive(message)
-    assert not Path(message.path).exists()
-    assert list(back.arrays) == list(raw.arrays)
-    for name, array in raw.arrays.items():
-        assert back.arrays[name].dtype == array.dtype and np.array_equal(back.arrays[name], array)
-    assert back.attrs == raw.attrs and back.origin == raw.origin
+def chunks(sample: EncodedSample, image: memoryview) -> list[bytes]:
+    return [bytes(image[c.start:c.start + c.size]) for f in sample.fields for c in f.chunks]
 
 
-def test_received_arrays_are_read_only_views_that_outlive_the_file(tmp_path: Path) -> None:
-    back = handoff.receive(handoff.send(sample(), tmp_path))
+def test_a_worker_encodes_into_a_named_file_the_writer_maps_and_unlinks(tmp_path: Path) -> None:
+    sample = encode(tmp_path)
+    path = Path(sample.file)
+    assert path.parent == tmp_path and path.name.startswith(f"dedge-{os.getppid()}-{os.getpid()}-")
+    expected = chunks(sample, memoryview(path.read_bytes()))
+    image = handoff.receive(sample)
+    assert not path.exists()
+    assert chunks(sample, image) == expected and sum(map(len, expected)) == sample.chunk_bytes()
+
+
+def test_received_bytes_are_a_read_only_view_that_outlives_the_file(tmp_path: Path) -> None:
+    sample = encode(tmp_path)
+    expected = Path(sample.file).read_bytes()
+    image = handoff.receive(sample)
     assert list(tmp_path.iterdir()) == []  # unlinked, still mapped
-    assert not any(array.flags.writeable for array in back.arrays.values())
-    with pytest.raises(ValueError, match="read-only"):
-        back.arrays["disp"][0, 0] = -1.0
-    assert np.array_equal(back.arrays["disp"], sample().arrays["disp"])
+    assert image.readonly
+    with pytest.raises(TypeError, match="read-only"):
+        image[0] = 0
+    assert bytes(image) == expected
 
 
-def test_the_message_is_small_whatever_the_arrays(tmp_path: Path) -> None:
-    import pickle
+def test_a_cut_short_handoff_file_is_refused_naming_it_and_removed(tmp_path: Path) -> None:
+    sample = encode(tmp_path)
+    end = max(c.start + c.size for f in sample.fields for c in f.chunks)
+    os.truncate(sample.file, end - 10)
+    with pytest.raises(OSError, match=rf"^{sample.file}: {end - 10} bytes, but sample \S+ chunks end at byte {end}$"):
+        handoff.receive(sample)
+    assert not Path(sample.file).exists()
 
-    big = RawSample(arrays={"left": np.zeros((375, 1242, 3), np.uint8)})
-    message = handoff.send(big, tmp_path)
-    assert len(pickle.dumps(message)) < 1000
-    handoff.discard(message)
-    assert not Path(message.path).exists()
+
+def test_the_message_is_small_whatever_the_chunks(tmp_path: Path) -> None:
+    sample = encode(tmp_path)
+    assert sample.chunk_bytes() > 100_000
+    assert len(pickle.dumps(sample)) < 8000
+    handoff.discard(sample)
+    assert not Path(sample.file).exists()
 
 
 def test_files_of_writers_that_are_gone_are_swept(tmp_path: Path) -> None:

@@ -137,7 +137,7 @@ def test_reused_creation_lists_give_every_sample_the_same_layout(tmp_path, compr
     samples = [sound_sample(seed) for seed in range(3)]
     record = write_shard(tmp_path / "a.h5", samples, compression)
     with h5py.File(tmp_path / "a.h5", "r") as shard:
-        first = shard["sf/TRAIN/0"]  # written through h5py's own create_dataset
+        first = shard["sf/TRAIN/0"]  # the first of each shape, whose property lists the others copy
         for index, sample in enumerate(samples):
             group = shard[f"sf/TRAIN/{index}"]
             assert sorted(group) == sorted(sample)
