@@ -151,8 +151,10 @@ def one_shard_costs(dataset: str, refs, out: Path, compression: str) -> dict[str
 
     ``worker``: what a pool worker does per sample (convert_sample, encode into a handoff file);
     ``writer``: what the writing process does per sample (handoff.receive, add_encoded);
-    ``one_process``: convert_sample + ShardWriter.add, a 1-worker run's per-sample cost;
-    ``close``: the shard's close, fsync, sha256 and sidecar, per shard (it ends both runs).
+    ``one_process``: convert_sample + ShardWriter.add, a 1-worker run's per-sample cost (and
+    the writing process's, for the samples it converts itself);
+    ``close_per_sample``: the shard's close, fsync, sha256 and sidecar, divided by its samples
+    (the close hashes the whole shard, so it grows with it; it ends both runs).
     """
     converter = registry.get(dataset)
     totals = dict.fromkeys(("worker", "writer", "one_process"), 0.0)
@@ -174,17 +176,23 @@ def one_shard_costs(dataset: str, refs, out: Path, compression: str) -> dict[str
             start = time.perf_counter()
         close_s = time.perf_counter() - start
     costs = {step: 1000 * seconds / len(refs) for step, seconds in totals.items()}
-    costs["close"] = 1000 * close_s
+    costs["close_per_sample"] = 1000 * close_s / len(refs)
     return costs
 
 
-def one_shard_ceiling(costs: dict[str, float], samples: int) -> float:
+def one_shard_ceiling(costs: dict[str, float], samples: int, start_ms: float = 0.0) -> float:
     """The most 2 workers can gain over 1 on one shard of ``samples`` on 2 idle cores, from the
-    step costs: both runs end with the serial close; with 2 workers all other work (the workers'
-    and the writer's) shares the two cores. Pool start-up and the last sample, when one worker
-    has nothing left, are not counted, so a measured run stays below it."""
-    one = samples * costs["one_process"] + costs["close"]
-    two = samples * (costs["worker"] + costs["writer"]) / 2 + costs["close"]
+    step costs (docs/format.md, "How work is split"): with 2 workers, a pool worker converts and
+    encodes a share 1 - f of the samples while the writing process converts the share f itself
+    and places the pool's chunks; the feed balances the two, so f makes both equally busy. Both
+    runs end with the serial close. ``start_ms``: what 2 workers pay before and after that (pool
+    start-up; half a sample on one core at the end, when the other has nothing left); 0 gives
+    the bound with no such cost."""
+    here, worker, placing = costs["one_process"], costs["worker"], costs["writer"]
+    share_here = (worker - placing) / (here + worker - placing)
+    close = samples * costs["close_per_sample"]
+    one = samples * here + close
+    two = samples * (1 - share_here) * worker + close + start_ms
     return one / two
 
 
@@ -214,10 +222,21 @@ def control_speedup() -> float:
     busy_loop(), busy_loop()
     serial = time.perf_counter() - start
     with concurrent.futures.ProcessPoolExecutor(max_workers=2) as pool:
+        list(pool.map(busy_loop, [0, 0]))  # start the workers untimed: this measures the cores only
         start = time.perf_counter()
         list(pool.map(busy_loop, [CONTROL_LOOP, CONTROL_LOOP]))
         parallel = time.perf_counter() - start
     return serial / parallel
+
+
+def pool_start_ms() -> float:
+    """Milliseconds to start 2 worker processes from this process and have both run a task (what
+    a one-shard conversion with 2 workers pays before its first sample starts)."""
+    start = time.perf_counter()
+    with concurrent.futures.ProcessPoolExecutor(max_workers=2) as pool:
+        list(pool.map(time.sleep, [0.01, 0.01]))
+        started = time.perf_counter() - 0.01
+    return 1000 * (started - start)
 
 
 def interleaved_best(repeats: int, phases: dict[str, tuple[set[int], Callable[[], None]]],
@@ -317,6 +336,9 @@ def main(dataset: str, samples: int, repeats: int, compression: str, small_sampl
             timed = one_shard_costs(SMALL_SPLIT_DATASET, small_refs[:16], out, compression)
             if not small_costs or timed["worker"] + timed["writer"] < small_costs["worker"] + small_costs["writer"]:
                 small_costs = timed
+        os.sched_setaffinity(0, all_cores)
+        start_ms = min(pool_start_ms() for _ in range(repeats))
+        os.sched_setaffinity(0, one_core)
         stages, unchecked = {}, {}
         for _ in range(repeats):   # with and without the checksum take turns; each keeps its best
             for checksum, best_stages in ((True, stages), (False, unchecked)):
@@ -344,7 +366,10 @@ def main(dataset: str, samples: int, repeats: int, compression: str, small_sampl
                         "convert_1_worker_s": best["small1"], "convert_2_workers_s": best["small2"],
                         "speedup_2_over_1": best["small1"] / best["small2"],
                         "step_ms": small_costs,
-                        "ceiling_2_idle_cores": one_shard_ceiling(small_costs, small_samples)},
+                        "pool_start_ms": start_ms,
+                        "ceiling_2_idle_cores": one_shard_ceiling(small_costs, small_samples),
+                        "bound_2_idle_cores_with_start_and_end": one_shard_ceiling(
+                            small_costs, small_samples, start_ms + small_costs["worker"] / 2)},
         "byte_identical_across_workers": True,
         "stages_ms_per_sample": stages,
         "stages_ms_per_sample_without_checksum": unchecked,
@@ -372,8 +397,10 @@ def main(dataset: str, samples: int, repeats: int, compression: str, small_sampl
                f"(target >= {TARGET_SPEEDUP_2_WORKERS}x)")
     click.echo(f"  steps, 1 core (ms/sample): worker {small_costs['worker']:.1f} (convert, encode, hand over), "
                f"writer {small_costs['writer']:.1f} (receive, place chunks), 1 process "
-               f"{small_costs['one_process']:.1f}; close {small_costs['close']:.0f} ms per shard")
-    click.echo(f"  ceiling on 2 idle cores from those steps: {small['ceiling_2_idle_cores']:.2f}x")
+               f"{small_costs['one_process']:.1f}, close {small_costs['close_per_sample']:.1f}")
+    click.echo(f"  ceiling on 2 idle cores from those steps: {small['ceiling_2_idle_cores']:.2f}x; with the pool's "
+               f"start ({start_ms:.0f} ms) and the last sample alone: "
+               f"{small['bound_2_idle_cores_with_start_and_end']:.2f}x")
     click.echo("shards byte-identical for 1 and 2 workers, many shards and one shard: yes (sha256 checked)")
     click.echo(f"control: 2 busy processes {min(controls):.2f}-{max(controls):.2f}x faster than 1 over the "
                "rounds (the best any 2 workers could do then)")

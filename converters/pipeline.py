@@ -247,27 +247,32 @@ def _blame(raw: RawSample, problem: str) -> str:
     return raw.origin.get(name, name)
 
 
+Prepared = RawSample | tuple[EncodedSample, memoryview]  # converted here, or encoded in a worker
+
+
 def write_shard(task: ShardTask, out_dir: str, on_sample: Callable[[], None] | None = None,
-                encoded: Callable[[SampleRef], tuple[EncodedSample, memoryview]] | None = None
-                ) -> ShardRecord:
+                prepared: Callable[[SampleRef], Prepared] | None = None) -> ShardRecord:
     """Convert and write one shard; returns its record (also saved as the sidecar).
 
     Runs in this process, a worker process or on a Dask worker: it gets only picklable arguments
-    and rebuilds the converter from its registered name. ``encoded`` (default: convert and write
-    here) gives the sample of a ref converted and encoded elsewhere, with its encoded file's
-    bytes, or raises its SampleError;
-    the samples are written in the plan's order whoever prepares them, and an encoded sample is
-    written as the same bytes, so the shard's bytes never depend on how work was split.
+    and rebuilds the converter from its registered name. ``prepared`` (default: convert each
+    sample here) gives the sample of a ref, either converted (a RawSample, written with
+    ``ShardWriter.add``) or converted and encoded in another process (with its encoded file's
+    bytes, written with ``add_encoded``), or raises its SampleError. The samples are written in
+    the plan's order whoever prepares them, and both kinds give the same bytes, so the shard's
+    bytes never depend on how work was split.
     """
-    converter = registry.get(task.dataset) if encoded is None else None
+    converter = registry.get(task.dataset) if prepared is None else None
     with ShardWriter(Path(out_dir) / task.file, compression=task.compression,
                      checksum=task.chunk_checksums) as writer:
         for ref in task.refs:
             try:
-                if encoded is None:
-                    _add(writer, ref, convert_sample(task.dataset, converter, ref, task.edge_radius))
+                sample = (convert_sample(task.dataset, converter, ref, task.edge_radius)
+                          if prepared is None else prepared(ref))
+                if isinstance(sample, RawSample):
+                    _add(writer, ref, sample)
                 else:
-                    writer.add_encoded(*encoded(ref))
+                    writer.add_encoded(*sample)
             except SampleError as err:
                 if task.on_error == "fail":
                     raise
@@ -687,72 +692,101 @@ def _prepare_in_pool(task: ShardTask, ref: SampleRef) -> EncodedSample:
 
 
 class _SampleFeed:
-    """Samples converted and encoded in a process pool, ``depth`` ahead of the writer, in the
-    plan's order.
+    """The samples of the plan, in order, prepared by a process pool and by this process.
 
-    ``encoded(ref)`` must be called for the refs in plan order; each call hands back that
-    sample (or raises its SampleError) and submits the next one, across shard boundaries, so
-    the workers never wait for the writer to open the next shard. The chunks come through
-    shared memory (converters.handoff), not the pool's pipe; ``close()`` removes those of
-    samples prepared but never taken (a run that stops early).
+    ``prepared(ref)`` must be called for the refs in plan order. The pool converts and encodes
+    samples ``depth`` ahead (across shard boundaries, so the workers never wait for the writer
+    to open the next shard); their chunks come through shared memory (converters.handoff).
+    Whenever the next sample's worker has not finished, this process converts the next sample
+    nobody has taken instead of waiting, and holds it (at most ``HELD_SAMPLES``) until its turn;
+    so with N workers N processes convert, this one in the gaps between placing the workers'
+    chunks, and the work balances itself whatever each sample costs. A SampleError of a sample
+    converted here is raised at its turn, as in one process. ``close()`` removes the files of
+    samples the pool prepared but nobody took (a run that stops early).
     """
+
+    HELD_SAMPLES = 2  # converted here ahead of their turn: ~9 MB each for KITTI, ~11 for SceneFlow
 
     def __init__(self, pool: concurrent.futures.Executor, tasks: Sequence[ShardTask], depth: int):
         self._pool = pool
         # each sample goes with its task's settings but not the task's other refs (pickled per sample)
         headers = [dataclasses.replace(task, refs=()) for task in tasks]
-        self._plan = iter([(header, ref) for task, header in zip(tasks, headers) for ref in task.refs])
+        self._unassigned = collections.deque(
+            (header, ref) for task, header in zip(tasks, headers) for ref in task.refs)
         self._depth = depth
-        self._in_flight: collections.deque[tuple[str, concurrent.futures.Future]] = collections.deque()
+        self._in_pool: dict[str, concurrent.futures.Future] = {}   # insertion order = plan order
+        self._held: dict[str, RawSample | SampleError] = {}
         self._top_up()
 
     def _top_up(self) -> None:
-        while len(self._in_flight) < self._depth:
-            item = next(self._plan, None)
-            if item is None:
-                return
-            task, ref = item
-            future = self._pool.submit(_prepare_in_pool, task, ref)
-            self._in_flight.append((ref.key, future))
+        while len(self._in_pool) < self._depth and self._unassigned:
+            task, ref = self._unassigned.popleft()
+            self._in_pool[ref.key] = self._pool.submit(_prepare_in_pool, task, ref)
 
-    def encoded(self, ref: SampleRef) -> tuple[EncodedSample, memoryview]:
-        key, future = self._in_flight.popleft()
-        assert key == ref.key, f"sample feed out of order: {key} for {ref.key}"
-        self._top_up()
-        sample = future.result()
-        return sample, handoff.receive(sample)
+    def _convert_next_here(self) -> None:
+        task, ref = self._unassigned.popleft()
+        try:
+            self._held[ref.key] = convert_sample(task.dataset, _worker_converter(task.dataset), ref,
+                                                 task.edge_radius)
+        except SampleError as err:
+            self._held[ref.key] = err
+
+    def prepared(self, ref: SampleRef) -> Prepared:
+        while True:
+            held = self._held.pop(ref.key, None)
+            if held is not None:
+                if isinstance(held, SampleError):
+                    raise held
+                return held
+            future = self._in_pool.get(ref.key)
+            if future is None:  # nobody has taken it: it heads the unassigned samples
+                assert self._unassigned and self._unassigned[0][1].key == ref.key, \
+                    f"sample feed out of order at {ref.key}"
+                self._convert_next_here()
+                continue
+            if future.done() or not self._unassigned or len(self._held) >= self.HELD_SAMPLES:
+                del self._in_pool[ref.key]
+                self._top_up()
+                sample = future.result()
+                return sample, handoff.receive(sample)
+            self._convert_next_here()  # rather than wait for the worker
 
     def close(self) -> None:
         """After the pool has shut down: discard every prepared sample that was never taken."""
-        while self._in_flight:
-            _, future = self._in_flight.popleft()
+        for future in self._in_pool.values():
             if future.done() and not future.cancelled() and future.exception() is None:
                 handoff.discard(future.result())
+        self._in_pool.clear()
+        self._held.clear()
 
 
 def _run_samples_in_pool(
     tasks: Sequence[ShardTask], out_dir: Path, workers: int, bar: tqdm
 ) -> Iterator[tuple[ShardTask, ShardRecord]]:
-    """Fewer shards than workers: prepare samples in the pool, write each shard here, in order.
+    """Fewer shards than workers: prepare samples in a pool of ``workers - 1`` processes and
+    here, write each shard here, in order.
 
     A shard-parallel pool would leave workers idle (a 200-frame KITTI split is one shard), so
-    the workers decode, label, check and compress samples (all but a few per cent of a sample's
-    cost) while this process places their chunks (HDF5 metadata, sha256), one shard after
-    another, as the same bytes one process would write.
+    the pool's workers decode, label, check and compress samples (all but a few per cent of a
+    sample's cost) while this process places their chunks (HDF5 metadata, sha256), one shard
+    after another, as the same bytes one process would write, and converts samples itself
+    whenever the next one is not ready (see _SampleFeed): ``workers`` processes in all, one per
+    core, none of them waiting.
     """
     handoff.sweep_stale()  # samples that killed runs prepared but never wrote
     for task in tasks:  # made (their modules imported) once here, inherited by the forked workers
         _worker_converter(task.dataset)
         _worker_encoder(task.settings)
     context = multiprocessing.get_context()
+    pool_workers = workers - 1
     with concurrent.futures.ProcessPoolExecutor(
-            max_workers=workers, mp_context=context, initializer=die_with_parent,
+            max_workers=pool_workers, mp_context=context, initializer=die_with_parent,
             initargs=(os.getpid(),)) as pool:
-        feed = _SampleFeed(pool, tasks, depth=SAMPLES_AHEAD_PER_WORKER * workers)
+        feed = _SampleFeed(pool, tasks, depth=SAMPLES_AHEAD_PER_WORKER * pool_workers)
         try:
             for task in tasks:
                 yield task, write_shard(task, str(out_dir), on_sample=lambda: bar.update(1),
-                                        encoded=feed.encoded)
+                                        prepared=feed.prepared)
         except BaseException:
             pool.shutdown(wait=True, cancel_futures=True)
             feed.close()  # after the shutdown: every sample still in flight has ended

@@ -29,7 +29,7 @@ def common_options(command: Callable[..., Any]) -> Callable[..., Any]:
         click.argument("root", type=ROOT),
         click.argument("out", type=OUT_LOCATION),
         click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
-                     help="Worker processes (the output is the same for any number)."),
+                     help="Processes converting, this one included (one per core; the output is the same for any number)."),
         click.option("--shard-size", type=click.IntRange(min=1), default=DEFAULT_SHARD_SIZE, show_default=True,
                      help="Samples per shard file."),
         click.option("--shard-index", type=click.IntRange(min=0), default=0, show_default=True,

@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 import os
 import shutil
+import time
 from pathlib import Path
 
 import pytest
@@ -98,4 +99,42 @@ def test_a_sample_the_schema_refuses_in_a_worker_names_its_file_as_with_one_proc
     two = convert(raw, tmp_path / "skip2", shard_size=N_SAMPLES, on_error="skip", workers=2)
     assert [s.reason for s in two.skipped] == [s.reason for s in one.skipped]
     assert [s.key for s in two.skipped] == ["kitti2012/training/000004_10"]
+    assert shards(tmp_path / "skip2") == shards(tmp_path / "skip1")
+
+
+def test_the_writing_process_converts_samples_itself_while_a_worker_is_busy(raw, tmp_path, monkeypatch) -> None:
+    """With 2 workers, a pool worker and the writing process share the samples: while the next
+    sample's worker is busy (here: always, each pool sample takes 0.4 s) the writer converts the
+    next untaken sample and holds it, at most HELD_SAMPLES ahead; the shard is still the one of a
+    single process, and a held sample's error is raised or skipped at its turn."""
+    here = []
+    original = pipeline.convert_sample
+
+    def recorded(dataset, converter, ref, edge_radius):
+        converted = original(dataset, converter, ref, edge_radius)
+        if os.getpid() == main_pid:
+            here.append(ref.key.rsplit("/", 1)[-1])
+        else:
+            time.sleep(0.4)  # a slow pool worker (forked workers inherit this function)
+        if ref.key.endswith("000003_10") and broken:
+            converted.arrays["valid"] = converted.arrays["valid"].astype("uint8") * 2
+        return converted
+
+    main_pid = os.getpid()
+    broken = False
+    monkeypatch.setattr(pipeline, "convert_sample", recorded)
+    convert(raw, tmp_path / "one", shard_size=N_SAMPLES)
+    here.clear()
+    convert(raw, tmp_path / "two", shard_size=N_SAMPLES, workers=2)
+    assert pipeline._SampleFeed.HELD_SAMPLES == 2
+    assert here == ["000002_10", "000003_10", "000006_10"]  # the pool took 0, 1, 4 and 5
+    assert shards(tmp_path / "two") == shards(tmp_path / "one")
+    broken = True
+    with pytest.raises(ConversionError, match=r"^kitti2012/training/000003_10: training/disp_occ/000003_10.png: valid: "):
+        convert(raw, tmp_path / "fail", shard_size=N_SAMPLES, workers=2)
+    assert handoff_files() == []
+    one = convert(raw, tmp_path / "skip1", shard_size=N_SAMPLES, on_error="skip")
+    two = convert(raw, tmp_path / "skip2", shard_size=N_SAMPLES, on_error="skip", workers=2)
+    assert [s.key for s in two.skipped] == ["kitti2012/training/000003_10"]
+    assert [s.reason for s in two.skipped] == [s.reason for s in one.skipped]
     assert shards(tmp_path / "skip2") == shards(tmp_path / "skip1")
