@@ -17,6 +17,10 @@ from PIL import Image
 from converters.formats._files import check_pixel_count, describe_exception, read_file
 from converters.formats.errors import FormatError, PathLike
 
+# PIL imports its common format plugins on the first Image.open (~10 ms); load them with this
+# module instead, so the workers of a conversion, forked after it is imported, start with them.
+Image.preinit()
+
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 IHDR_END = len(PNG_SIGNATURE) + 8 + 13  # signature, chunk length + type, IHDR payload
 IEND_CHUNK_TYPE = b"IEND"
