@@ -688,7 +688,14 @@ def _worker_encoder(settings: WriteSettings) -> SampleEncoder:
 def _prepare_in_pool(task: ShardTask, ref: SampleRef) -> EncodedSample:
     """In a pool worker: convert, check and compress one sample into a handoff file."""
     raw = convert_sample(task.dataset, _worker_converter(task.dataset), ref, task.edge_radius)
-    return encode_sample(_worker_encoder(task.settings), ref, raw, handoff.new_file())
+    file = handoff.new_file()
+    try:
+        return encode_sample(_worker_encoder(task.settings), ref, raw, file)
+    except OSError as err:  # not the output folder's fault: say which folder, and what helps
+        raise ConversionError(
+            f"{file.parent}: could not hand sample {ref.key} over to the shard writer there "
+            f"({' '.join(str(err).split())}); free space in {file.parent} (shared memory) or "
+            "convert with --workers 1, which needs none") from None
 
 
 class _SampleFeed:

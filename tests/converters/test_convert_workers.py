@@ -138,3 +138,22 @@ def test_the_writing_process_converts_samples_itself_while_a_worker_is_busy(raw,
     assert [s.key for s in two.skipped] == ["kitti2012/training/000003_10"]
     assert [s.reason for s in two.skipped] == [s.reason for s in one.skipped]
     assert shards(tmp_path / "skip2") == shards(tmp_path / "skip1")
+
+
+def test_a_handoff_folder_that_fails_is_named_without_a_traceback(raw, tmp_path, monkeypatch) -> None:
+    """Shared memory that is full or gone is not the output folder's fault: the error says where
+    the handoff failed and what helps, and the CLI prints it as one line."""
+    from click.testing import CliRunner
+
+    from dedge_data.cli import main
+
+    gone = tmp_path / "no-such-shm"
+    monkeypatch.setattr(handoff, "handoff_dir", lambda: gone)
+    result = CliRunner().invoke(main, ["convert", "kitti2012", str(raw), str(tmp_path / "out"), "--workers", "2",
+                                       "--compression", "gzip", "--no-progress"])
+    assert result.exit_code == 1, result.output
+    assert "Traceback" not in result.output
+    assert result.output.startswith(f"Error: {gone}: could not hand sample kitti2012/training/000000_10 over to the "
+                                    f"shard writer there (")
+    assert f"free space in {gone} (shared memory) or convert with --workers 1, which needs none" in result.output
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [".dedge-convert.json"]
