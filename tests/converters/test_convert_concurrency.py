@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from converters import handoff
 from converters.pipeline import ConversionError, ConvertOptions, remove_temporaries, run_conversion
 from dedge_data.shards import FORMAT_VERSION, Manifest
 from dedge_data.shards.lock import LOCK_NAME, FolderLock, FolderLockedError
@@ -392,3 +393,27 @@ def test_an_output_folder_below_a_file_is_one_line(reference, tmp_path) -> None:
     result = subprocess.run(cli(*convert_arguments(raw, tmp_path / "file" / "out")), capture_output=True, text=True)
     assert result.returncode == 1
     assert result.stderr == f"Error: {tmp_path / 'file' / 'out'}: Not a directory\n"
+
+
+def test_killing_a_one_shard_run_with_workers_then_a_resume_equals_one_run(tmp_path) -> None:
+    """The shared one-shard layout (pool workers hand encoded samples to the writer through
+    /dev/shm): killed mid-shard, it leaves no process and, after the next run, no partial shard
+    and no handoff file; the resumed output equals one uninterrupted run."""
+    raw = build_kitti2012(tmp_path / "raw", n=8)
+    expected = tmp_path / "expected"
+    convert(raw, expected, ConvertOptions(shard_size=8, progress=False, compression="gzip"))
+    out = tmp_path / "out"
+    arguments = ["convert", "kitti2012", str(raw), str(out), "--shard-size", "8", "--compression", "gzip",
+                 "--no-progress", "--workers", "2"]
+    env = dict(os.environ, DEDGE_TEST_HOLD="000005_10", DEDGE_TEST_RELEASE=str(tmp_path / "never"))
+    run = subprocess.Popen([sys.executable, HOLD_CLI, *arguments], env=env, start_new_session=True,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    wait_for(lambda: len(list(out.glob("*.partial"))) == 1 and (out / LOCK_NAME).is_file()
+             and (out / LOCK_NAME).read_text().startswith(f"{run.pid} ") and len(children(run.pid)) == 1, run)
+    os.killpg(run.pid, signal.SIGKILL)
+    run.wait()
+    resumed = subprocess.run(cli(*arguments), capture_output=True, text=True, check=True)
+    assert "8 samples in 1 shard(s) (0 resumed)" in resumed.stdout
+    assert content(out) == content(expected)
+    assert temporaries(out) == []
+    assert list(handoff.handoff_dir().glob(f"dedge-{run.pid}-*.sample")) == []
