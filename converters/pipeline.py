@@ -375,6 +375,13 @@ def _check_remote_run_options(remote: storage.RemoteFolder, run_options: dict[st
     remote.write_json(RUN_OPTIONS_NAME, run_options)
 
 
+def with_option_defaults(converter: DatasetConverter, given: Mapping[str, Any]) -> dict[str, Any]:
+    """The converter's own options as the command line passes them: every declared option, at
+    its default unless ``given``. So a conversion started from Python (which names only what it
+    changes) records, and resumes, exactly like the same one from ``dedge convert``."""
+    return {**{option.keyword: option.default for option in converter.options}, **given}
+
+
 def _same_run(previous: Any, run_options: dict[str, Any], marker: Path | str,
               out_dir: Path | str) -> bool:
     """Whether a folder's recorded run options are exactly ours (False when only NOT_IDENTITY
@@ -382,6 +389,10 @@ def _same_run(previous: Any, run_options: dict[str, Any], marker: Path | str,
     if not isinstance(previous, dict):
         raise ConversionError(f"{marker}: not a run-options object; remove it to start this "
                               "folder afresh")
+    if isinstance(previous.get("dataset_options"), dict) and previous.get("dataset") == run_options["dataset"]:
+        # records made from Python before the defaults were filled in name only what was given
+        previous = {**previous, "dataset_options": with_option_defaults(
+            registry.get(run_options["dataset"]), previous["dataset_options"])}
     keys = (set(previous) | set(run_options)) - set(NOT_IDENTITY)
     previous = {**OPTION_BEFORE_IT_EXISTED, **previous}
     changed = sorted(k for k in keys if previous.get(k) != run_options.get(k))
@@ -467,8 +478,8 @@ def run_conversion(
         ValueError / FileNotFoundError: bad options or a tree that does not have the layout.
     """
     options.check()
-    dataset_options = dict(dataset_options or {})
     converter = registry.get(dataset)
+    dataset_options = with_option_defaults(converter, dataset_options or {})
     split = schema.canonical_split(converter.splits, split)
     converter.check_split(split)
     root = Path(root).resolve()

@@ -10,7 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 from converters import registry
-from converters.pipeline import RUN_OPTIONS_NAME
+from converters.pipeline import RUN_OPTIONS_NAME, ConvertOptions, run_conversion
 from dedge_data import catalog
 from dedge_data.cli import main
 
@@ -45,3 +45,28 @@ def test_rerun_with_the_defaults_given_explicitly_resumes(dataset, tmp_path):
     recorded = json.loads((out / RUN_OPTIONS_NAME).read_text())["dataset_options"]
     assert recorded == {option.keyword: option.default for option in registry.get(dataset).options}
     assert recorded.get("edge_source") == "disparity"
+
+
+@pytest.mark.parametrize("dataset", ["sceneflow", "kitti2015", "middlebury"])
+def test_a_conversion_started_from_python_resumes_from_the_command_line_and_back(dataset, tmp_path):
+    """run_conversion fills in the converter's declared defaults, so a Python run records what
+    `dedge convert` records; a folder whose record names only some options (written from Python
+    before that) still resumes from either."""
+    runner = CliRunner()
+    raw, out = tmp_path / "raw", tmp_path / "out"
+    split = catalog.facts(dataset).splits[0]
+    result = runner.invoke(main, ["synth", dataset, str(raw), "--n", "1", "--size", "32x48", "--split", split])
+    assert result.exit_code == 0, result.output
+    run_conversion(dataset, raw, out, split, options=ConvertOptions(progress=False))
+    marker = out / RUN_OPTIONS_NAME
+    recorded = json.loads(marker.read_text())
+    defaults = {option.keyword: option.default for option in registry.get(dataset).options}
+    assert recorded["dataset_options"] == defaults
+    again = runner.invoke(main, ["convert", dataset, str(raw), str(out), "--split", split, "--no-progress"])
+    assert again.exit_code == 0, again.output
+    assert "(1 resumed)" in again.output
+    marker.write_text(json.dumps({**recorded, "dataset_options": {}}))  # as older Python runs recorded it
+    report = run_conversion(dataset, raw, out, split, options=ConvertOptions(progress=False))
+    assert report.resumed == 1
+    again = runner.invoke(main, ["convert", dataset, str(raw), str(out), "--split", split, "--no-progress"])
+    assert again.exit_code == 0 and "(1 resumed)" in again.output, again.output
