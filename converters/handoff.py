@@ -49,7 +49,7 @@ def receive(sample: EncodedSample) -> memoryview:
     """In the writer: the bytes of ``sample``'s file, mapped read-only; the file's name is gone
     once this returns (an error included), its memory once the view is dropped."""
     try:
-        return sample.map_file(unlink=True)
+        return sample.map_file()
     finally:
         Path(sample.file).unlink(missing_ok=True)
 

@@ -31,6 +31,7 @@ import collections
 import concurrent.futures
 import dataclasses
 import errno
+import functools
 import logging
 import multiprocessing
 import os
@@ -678,22 +679,14 @@ def _run_in_pool(
             raise
 
 
-_worker_converters: dict[str, DatasetConverter] = {}  # one per dataset: made before the pool forks, or on first use
-_worker_encoders: dict[WriteSettings, SampleEncoder] = {}  # one per shard settings, in each worker
-
-
+@functools.cache  # one per dataset in each process: made before the pool forks, or on first use
 def _worker_converter(dataset: str) -> DatasetConverter:
-    converter = _worker_converters.get(dataset)
-    if converter is None:
-        converter = _worker_converters[dataset] = registry.get(dataset)
-    return converter
+    return registry.get(dataset)
 
 
+@functools.cache  # one per shard settings in each process
 def _worker_encoder(settings: WriteSettings) -> SampleEncoder:
-    encoder = _worker_encoders.get(settings)
-    if encoder is None:
-        encoder = _worker_encoders[settings] = SampleEncoder(settings)
-    return encoder
+    return SampleEncoder(settings)
 
 
 def _prepare_in_pool(task: ShardTask, ref: SampleRef) -> EncodedSample:

@@ -82,17 +82,15 @@ class EncodedSample:
         """Bytes of compressed chunk data (what the writer copies into the shard)."""
         return sum(chunk.size for field in self.fields for chunk in field.chunks)
 
-    def map_file(self, *, unlink: bool = False) -> memoryview:
-        """The encoded file's bytes, mapped read-only (no copy; valid while referenced).
+    def map_file(self) -> memoryview:
+        """The encoded file's bytes, mapped read-only (no copy; valid while referenced, even
+        after the file's name is removed).
 
-        ``unlink``: remove the file's name at once (the mapping keeps its memory until dropped).
         Read-only on purpose: a writable private mapping makes the kernel copy every page up
         front. Raises OSError naming the file when it is shorter than its chunks say.
         """
         fd = os.open(self.file, os.O_RDONLY)
         try:
-            if unlink:
-                os.unlink(self.file)
             size = os.fstat(fd).st_size
             end = max((chunk.start + chunk.size for field in self.fields for chunk in field.chunks),
                       default=0)

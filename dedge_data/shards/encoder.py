@@ -28,9 +28,7 @@ from h5py import h5s
 
 from dedge_data import schema
 from dedge_data.shards.encoded import Chunk, EncodedField, EncodedSample, WriteSettings
-from dedge_data.shards.writer import (
-    HDF5_LIBVER, DatasetFactory, check_key, check_sample_attrs, constant_value, encode_attrs,
-)
+from dedge_data.shards.writer import HDF5_LIBVER, DatasetFactory, check_key, checked_sample, constant_value
 
 
 class SampleEncoder:
@@ -44,7 +42,7 @@ class SampleEncoder:
 
     def __init__(self, settings: WriteSettings):
         self.settings = settings
-        self._datasets = DatasetFactory(settings.filters(), settings.chunk_rows, settings.chunk_cols)
+        self._datasets = DatasetFactory(settings)
 
     def encode(self, key: str, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
                file: str | os.PathLike[str]) -> EncodedSample:
@@ -52,10 +50,7 @@ class SampleEncoder:
         error). Raises what ``ShardWriter.add`` raises for the same sample: SchemaError naming
         ``key`` and the fields at fault, ValueError for a bad key or attributes."""
         check_key(key)
-        check_sample_attrs(attrs, key)
-        frame = schema.validate(arrays, key)
-        texts = encode_attrs(attrs, key)
-        stored = schema.to_disk(arrays)
+        frame, texts, stored = checked_sample(arrays, attrs, key)
         file = os.fspath(file)
         try:
             with h5py.File(file, "x", rdcc_nbytes=0, libver=HDF5_LIBVER) as scratch:

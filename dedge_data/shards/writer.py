@@ -98,6 +98,16 @@ def check_sample_attrs(attrs: Mapping[str, Any], where: str) -> None:
         raise ValueError(f"{where}: attrs must give {missing} as strings")
 
 
+def checked_sample(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
+                   where: str) -> tuple[tuple[int, int], dict[str, str], dict[str, np.ndarray]]:
+    """What every sample goes through before its bytes are made (``ShardWriter.add`` and the
+    encoder alike): its attributes and arrays checked, then its (H, W), its attributes as JSON
+    text and its arrays in their on-disk dtype. Raises SchemaError / ValueError naming ``where``."""
+    check_sample_attrs(attrs, where)
+    frame = schema.validate(arrays, where)
+    return frame, encode_attrs(attrs, where), schema.to_disk(arrays)
+
+
 def _ancestors(key: str) -> list[str]:
     """``"a/b/c"`` -> ``["a", "a/b"]``: the groups that hold a sample's group."""
     parts = key.split("/")
@@ -189,18 +199,17 @@ class DatasetFactory:
     filter, so it covers the bytes on disk, and the copied property lists carry it along.
     """
 
-    def __init__(self, filters: Mapping[str, Any], chunk_rows: int | None, chunk_cols: int | None):
-        self.filters = dict(filters)
-        self.chunk_rows = chunk_rows
-        self.chunk_cols = chunk_cols
+    def __init__(self, settings: WriteSettings):
+        self.settings = settings
+        self._filters = settings.filters()
         self._templates: dict[tuple[tuple[int, ...], str], tuple[Any, Any, Any]] = {}
         self._scratch: h5py.File | None = None
 
     def chunk_shape(self, shape: tuple[int, ...]) -> tuple[int, ...]:
         """The tile shape of an array of ``shape`` (H x W or H x W x C) in this writer's shards."""
         channels = shape[2] if len(shape) == 3 else None
-        return layout.chunk_shape(shape[0], shape[1], channels, chunk_rows=self.chunk_rows,
-                                  chunk_cols=self.chunk_cols)
+        return layout.chunk_shape(shape[0], shape[1], channels, chunk_rows=self.settings.chunk_rows,
+                                  chunk_cols=self.settings.chunk_cols)
 
     def _template(self, shape: tuple[int, ...], dtype: str) -> tuple[Any, Any, Any]:
         made = self._templates.get((shape, dtype))
@@ -209,7 +218,7 @@ class DatasetFactory:
                 self._scratch = in_memory_file("templates")
             template = self._scratch.create_dataset(
                 f"t{len(self._templates)}", shape=shape, dtype=dtype, chunks=self.chunk_shape(shape),
-                track_times=False, **self.filters)
+                track_times=False, **self._filters)
             made = self._templates[(shape, dtype)] = (
                 template.id.get_create_plist(), template.id.get_type(), template.id.get_space())
         return made
@@ -279,7 +288,7 @@ class ShardWriter:
         self.page_bytes = page_bytes
         self.format_version = written_format_version(checksum, self.paged)
         self.settings = WriteSettings(self.compression, checksum, chunk_rows, chunk_cols)
-        self._datasets = DatasetFactory(self.settings.filters(), chunk_rows, chunk_cols)
+        self._datasets = DatasetFactory(self.settings)
         self._file: h5py.File | None = None
         self._entries: list[SampleEntry] = []
         self._keys: set[str] = set()
@@ -323,10 +332,7 @@ class ShardWriter:
     def add(self, key: str, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -> None:
         """Validate one sample against the schema and write it as group ``key``."""
         where = self._check_new_key(key)
-        check_sample_attrs(attrs, where)
-        height, width = schema.validate(arrays, where)
-        encoded = encode_attrs(attrs, where)
-        stored = schema.to_disk(arrays)
+        (height, width), encoded, stored = checked_sample(arrays, attrs, where)
         group = self._file.create_group(key)
         fields = [f.name for f in schema.FIELDS if f.name in stored]
         for name in fields:
