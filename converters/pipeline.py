@@ -46,7 +46,7 @@ from typing import Any
 
 from tqdm import tqdm
 
-from converters import handoff, registry
+from converters import formats, handoff, registry
 from converters.base import DatasetConverter, RawSample, SampleError, SampleRef
 from converters.edges import edge_map
 from dedge_data import schema
@@ -785,7 +785,8 @@ def _run_samples_in_pool(
     core, none of them waiting.
     """
     handoff.sweep_stale()  # samples that killed runs prepared but never wrote
-    for task in tasks:  # made (their modules imported) once here, inherited by the forked workers
+    formats.load_codecs()  # made (their modules imported) once here, inherited by the forked workers
+    for task in tasks:
         _worker_converter(task.dataset)
         _worker_encoder(task.settings)
     context = multiprocessing.get_context()

@@ -13,6 +13,7 @@ from converters.formats.cityscapes import (
     write_cityscapes_disparity,
     write_cityscapes_labels,
 )
+from converters.formats._png import load_codecs
 from converters.formats.errors import FormatError
 from converters.formats.image import read_image, write_image
 from converters.formats.kitti import (
@@ -38,6 +39,7 @@ __all__ = [
     "CameraCalib",
     "FormatError",
     "StereoCalib",
+    "load_codecs",
     "read_camera",
     "read_cityscapes_disparity",
     "read_cityscapes_labels",

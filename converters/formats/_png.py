@@ -17,10 +17,6 @@ from PIL import Image
 from converters.formats._files import check_pixel_count, describe_exception, read_file
 from converters.formats.errors import FormatError, PathLike
 
-# PIL imports its common format plugins on the first Image.open (~10 ms); load them with this
-# module instead, so the workers of a conversion, forked after it is imported, start with them.
-Image.preinit()
-
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 IHDR_END = len(PNG_SIGNATURE) + 8 + 13  # signature, chunk length + type, IHDR payload
 IEND_CHUNK_TYPE = b"IEND"
@@ -73,6 +69,12 @@ def _parse_header(path: PathLike, data: bytes) -> PngHeader:
         raise FormatError(path, f"corrupt PNG: the header claims {width}x{height} pixels")
     check_pixel_count(path, width, height, "PNG")
     return PngHeader(width, height, bit_depth, color_type)
+
+
+def load_codecs() -> None:
+    """Import PIL's common format plugins now, which PIL does on the first ``Image.open``
+    (~10 ms): a conversion calls this before its workers fork, so none of them pays it again."""
+    Image.preinit()
 
 
 def decode_png(path: PathLike) -> tuple[PngHeader, Image.Image]:
