@@ -10,9 +10,9 @@ from __future__ import annotations
 import abc
 import errno
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Hashable, Iterable, Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any, ClassVar
 
 import numpy as np
@@ -205,14 +205,24 @@ def require_dir(path: Path, what: str) -> Path:
 def dataset_root(root: Path, folder: str, marker: str) -> Path:
     """Accept either the dataset's own folder or its parent: ``root`` or ``root/folder``.
 
-    ``marker`` is a sub-folder the dataset folder must hold (e.g. ``training``); raises
-    FileNotFoundError naming both places looked at.
+    ``folder`` matches without regard to case (``instereo2k/`` for ``InStereo2K/``): how an
+    unpacked folder is spelled depends on who packed or renamed it. ``marker`` is a sub-folder
+    the dataset folder must hold (e.g. ``training``); raises FileNotFoundError naming both places
+    looked at.
     """
     root = Path(root)
-    for candidate in (root, root / folder):
+    for candidate in (root, root / folder, *_spelled_otherwise(root, folder)):
         if (candidate / marker).is_dir():
             return candidate
     raise FileNotFoundError(f"{root}: neither it nor {root / folder} holds {marker}/")
+
+
+def _spelled_otherwise(root: Path, folder: str) -> list[Path]:
+    """The folders of ``root`` named ``folder`` in another case, sorted."""
+    if not root.is_dir():
+        return []
+    return sorted(p for p in root.iterdir()
+                  if p.name != folder and p.name.casefold() == folder.casefold() and p.is_dir())
 
 
 def is_appledouble(path: Path) -> bool:
@@ -229,3 +239,33 @@ def sorted_frames(folder: Path, pattern: str) -> list[Path]:
     reports them as that sample's error instead of the sample vanishing without a word.
     """
     return sorted(p for p in folder.glob(pattern) if not is_appledouble(p))
+
+
+def frames_from_modalities(listings: Iterable[tuple[Path, str, Callable[[Path], Hashable]]]) -> list[Any]:
+    """Every sample id that *any* modality of a tree lists, sorted.
+
+    A sample is found from each file it needs, not from its left view alone: ``listings`` holds,
+    per modality, ``(folder, glob pattern, to_id)``, where ``to_id`` maps a listed file to the
+    sample's id (e.g. the left view's path it implies). A sample one of whose files is missing
+    is still listed, so :meth:`DatasetConverter.read` reports that file as ``missing file``
+    (an error, or a skip record with ``--on-error skip``) instead of the sample vanishing.
+    A folder that does not exist lists nothing.
+    """
+    ids: set[Any] = set()
+    for folder, pattern, to_id in listings:
+        if folder.is_dir():
+            ids.update(to_id(path) for path in sorted_frames(folder, pattern))
+    return sorted(ids)
+
+
+def implied_left(folder: Path, suffix: str = "", left_suffix: str = "") -> Callable[[Path], PurePosixPath]:
+    """A ``to_id`` of :func:`frames_from_modalities`: a file's path relative to its modality
+    ``folder``, its name's ``suffix`` replaced by ``left_suffix``, which is the left view's path
+    relative to the left views' folder (``bochum_000000_000019_rightImg8bit.png`` ->
+    ``bochum_000000_000019_leftImg8bit.png``; no suffix: the file is named like the left view)."""
+    def to_id(path: Path) -> PurePosixPath:
+        relative = PurePosixPath(relative_posix(path, folder))
+        if not suffix:
+            return relative
+        return relative.with_name(relative.name[: -len(suffix)] + left_suffix)
+    return to_id

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -113,18 +114,31 @@ def selected(found: Sequence[str], value: str, what: str, dataset: str, where: o
     return names
 
 
-def warn_absent(dataset: str, missing: Mapping[str, Sequence[str]], consequence: str) -> None:
+def warn_absent(dataset: str, missing: Mapping[str, Sequence[str]], consequence: str | Mapping[str, str]) -> None:
     """One warning for the whole run naming each absent modality and (up to five of) the places
-    that lack it, and what follows (e.g. edge maps of 255)."""
+    that lack it, and what follows (e.g. edge maps of 255).
+
+    ``consequence`` is one text for all modalities, or one per modality, so the warning only
+    states what follows from what is actually missing (not "disp_right is not stored" when only
+    the segmentation is absent).
+    """
     parts = []
     for modality, places in missing.items():
         if places:
             shown = ", ".join(list(places)[:MAX_LISTED])
             more = f" and {len(places) - MAX_LISTED} more" if len(places) > MAX_LISTED else ""
-            parts.append(f"no {modality} in {shown}{more}")
+            follows = f": {consequence[modality]}" if isinstance(consequence, Mapping) else ""
+            parts.append(f"no {modality} in {shown}{more}{follows}")
     if parts:
-        warnings.warn(f"{dataset}: {'; '.join(parts)}: {consequence}; recorded as absent", UserWarning,
-                      stacklevel=3)
+        common = f": {consequence}" if isinstance(consequence, str) else ""
+        warnings.warn(f"{dataset}: {'; '.join(parts)}{common}; recorded as absent", UserWarning, stacklevel=3)
+
+
+def frame_id(prefix: str, suffix: str) -> Callable[[Path], str]:
+    """A ``to_id`` of :func:`converters.base.frames_from_modalities`: the frame a file name holds
+    between ``prefix`` and ``suffix`` (``depth_00042.png`` -> ``00042``, ``000042_left_depth.npy``
+    -> ``000042``), the same for every modality of one frame."""
+    return lambda path: path.name[len(prefix): len(path.name) - len(suffix)]
 
 
 def checked_path(path: Any) -> Any:

@@ -35,15 +35,16 @@ from converters.base import (
     RawSample,
     SampleError,
     SampleRef,
+    frames_from_modalities,
     is_appledouble,
     relative_posix,
-    sorted_frames,
 )
 from converters.depth_common import (
     ALL,
     add_labels,
     check_options,
     depth_sample,
+    frame_id,
     held_out_option,
     selected,
     selector_option,
@@ -110,21 +111,21 @@ class FallingThingsConverter(DatasetConverter):
 
     def _sequence_refs(self, base: Path, part: str, folder: Path, split: str,
                        missing: dict[str, list[str]]) -> list[SampleRef]:
-        camera = folder / CAMERA_FILE
-        if not camera.exists() and not camera.is_symlink():
-            raise FileNotFoundError(f"{camera}: FallingThings camera settings not found")
+        """The frames of one scene folder: each found from every file it needs (views, depths,
+        segmentation), and ``_camera_settings.json`` a source of each, so whichever is missing
+        is that frame's ``missing file`` error (or skip record) and the other scenes go on."""
         sequence = relative_posix(folder, base)
         has_seg = any(not is_appledouble(p) for p in folder.glob(f"*{FRAME_FILES['seg']}"))
         names = [name for name in FRAME_FILES if has_seg or name != "seg"]
         if not has_seg:
             missing["segmentation (.seg.png)"].append(sequence)
-        shared = {"camera": relative_posix(camera, base)}
+        shared = {"camera": f"{sequence}/{CAMERA_FILE}"}
         objects = folder / OBJECTS_FILE
         if objects.exists() or objects.is_symlink():  # a dangling link too: its read names it
             shared["objects"] = relative_posix(objects, base)
         refs = []
-        for left in sorted_frames(folder, f"*{LEFT_SUFFIX}"):
-            stem = left.name[: -len(LEFT_SUFFIX)]
+        for stem in frames_from_modalities((folder, f"*{FRAME_FILES[name]}", frame_id("", FRAME_FILES[name]))
+                                           for name in names):
             sources = {name: f"{sequence}/{stem}{FRAME_FILES[name]}" for name in names}
             refs.append(SampleRef(key=f"{self.name}/{sequence}/{stem}", split=split, root=str(base),
                                   sources={**sources, **shared}, frame=stem, subset=part,

@@ -30,15 +30,16 @@ from converters.base import (
     DatasetConverter,
     RawSample,
     SampleRef,
+    frames_from_modalities,
     relative_posix,
     require_dir,
-    sorted_frames,
 )
 from converters.depth_common import (
     ALL,
     add_labels,
     check_options,
     depth_sample,
+    frame_id,
     held_out_option,
     selected,
     selector_option,
@@ -106,13 +107,17 @@ class TartanAirConverter(DatasetConverter):
             if split_of(env_name, test_env) == split:
                 for trajectory in sorted(p for p in level.glob("P*") if p.is_dir()):
                     refs += self._trajectory_refs(root, split, env_name, trajectory, missing)
-        warn_absent(self.name, missing, "edge maps are all 255 (edge source none) without seg_left, "
-                                        "disp_right is not stored without depth_right")
+        warn_absent(self.name, missing, {"seg_left": "edge maps are all 255 (edge source none) there",
+                                         "depth_right": "disp_right is not stored there"})
         return refs
 
     def _trajectory_refs(self, root: Path, split: str, env: str, trajectory: Path,
                          missing: dict[str, list[str]]) -> list[SampleRef]:
+        """The frames of one trajectory, each found from every file it needs (views, depths,
+        segmentation), so whichever is missing is that frame's ``missing file`` error (or skip
+        record), never a vanished frame."""
         require_dir(trajectory / FRAME_FILES["depth"][0], "TartanAir depth_left")
+        require_dir(trajectory / "image_left", "TartanAir image_left")
         place = f"{env}/{trajectory.parent.name}/{trajectory.name}"
         names = list(FRAME_FILES)
         absent = []
@@ -123,8 +128,9 @@ class TartanAirConverter(DatasetConverter):
                 absent.append(folder)
                 missing[folder].append(place)
         refs = []
-        for left in sorted_frames(require_dir(trajectory / "image_left", "TartanAir image_left"), "*_left.png"):
-            stem = left.name[: -len(FRAME_FILES["left"][1])]
+        listings = ((trajectory / folder, f"*{suffix}", frame_id("", suffix))
+                    for name, (folder, suffix) in FRAME_FILES.items() if name in names)
+        for stem in frames_from_modalities(listings):
             sources = {name: relative_posix(trajectory / folder / f"{stem}{suffix}", root)
                        for name, (folder, suffix) in FRAME_FILES.items() if name in names}
             refs.append(SampleRef(key=f"{self.name}/{place}/{stem}", split=split, root=str(root), sources=sources,

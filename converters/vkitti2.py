@@ -21,7 +21,7 @@ variation) is ``test``, the other scenes ``train``.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path, PurePosixPath
 from typing import Any
 
@@ -30,9 +30,9 @@ from converters.base import (
     DatasetConverter,
     RawSample,
     SampleRef,
+    frames_from_modalities,
     relative_posix,
     require_dir,
-    sorted_frames,
 )
 from converters.depth_common import (
     ALL,
@@ -40,6 +40,7 @@ from converters.depth_common import (
     check_options,
     checked_path,
     depth_sample,
+    frame_id,
     held_out_option,
     selected,
     selector_option,
@@ -116,20 +117,23 @@ class VKitti2Converter(DatasetConverter):
                                 for p in (rgb_root / scene_name).glob(f"*/frames/rgb/{LEFT}") if p.is_dir())
             for variation_name in selected(variations, variation, "variation", self.name, rgb_root / scene_name):
                 refs += self._sequence_refs(root, split, f"{scene_name}/{variation_name}", missing)
-        warn_absent(self.name, missing, "edge maps are all 255 (edge source none) without segmentation, "
-                                        "disp_right is not stored without right-view depth")
+        warn_absent(self.name, missing, {"segmentation": "edge maps are all 255 (edge source none) there",
+                                         "right-view depth": "disp_right is not stored there"})
         return refs
 
     def _sequence_refs(self, root: Path, split: str, sequence: str,
                        missing: dict[str, list[str]]) -> list[SampleRef]:
-        """The frames of one ``SceneNN/variation``, with the modalities it has."""
+        """The frames of one ``SceneNN/variation``, with the modalities it has.
+
+        A frame is found from each file it needs (views, depths, label maps), and the camera
+        files and ``colors.txt`` are sources of every frame: whichever is missing is that
+        frame's ``missing file`` error (or skip record), never a vanished frame or a stopped run.
+        """
         folders = {name: archive_root(root, modality) / sequence / "frames" / folder / camera
                    for name, (modality, folder, camera, _, _) in FRAME_FILES.items()}
         require_dir(folders["depth"], f"Virtual KITTI 2 depth ({VERSION_PREFIX}depth)")
-        text = {name: archive_root(root, TEXT_ARCHIVE) / sequence / file for name, file in CAMERA_FILES.items()}
-        for path in text.values():
-            if not path.exists() and not path.is_symlink():
-                raise FileNotFoundError(f"{path}: Virtual KITTI 2 camera file not found ({VERSION_PREFIX}textgt)")
+        shared = {name: relative_posix(archive_root(root, TEXT_ARCHIVE) / sequence / file, root)
+                  for name, file in CAMERA_FILES.items()}
         names = ["left", "right", "depth"]
         absent: list[str] = []
         if folders["depth_right"].is_dir():
@@ -137,33 +141,29 @@ class VKitti2Converter(DatasetConverter):
         else:
             absent.append("depth/Camera_1")
             missing["right-view depth"].append(sequence)
-        colors = self._colors_path(root, sequence)
-        if all(folders[name].is_dir() for name in LABEL_SOURCES) and colors is not None:
+        if all(folders[name].is_dir() for name in LABEL_SOURCES):
             names += LABEL_SOURCES
+            shared["colors"] = relative_posix(self._colors_path(root, sequence), root)
             edge_source = EDGE_LABELS
         else:
             absent.append("segmentation")
             missing["segmentation"].append(sequence)
             edge_source = EDGE_NONE
         refs = []
-        for left in sorted_frames(folders["left"], "rgb_*.jpg"):
-            frame = left.stem[len("rgb_"):]
+        for frame in frames_from_modalities(frame_listing(name, folders[name]) for name in names):
             sources = {name: relative_posix(folders[name] / frame_file(name, frame), root) for name in names}
-            sources.update({name: relative_posix(path, root) for name, path in text.items()})
-            if edge_source == EDGE_LABELS:
-                sources["colors"] = relative_posix(colors, root)
             refs.append(SampleRef(key=f"{self.name}/{sequence}/{frame}", split=split, root=str(root),
-                                  sources=sources, frame=frame, edge_source=edge_source, absent=tuple(absent)))
+                                  sources={**sources, **shared}, frame=frame, edge_source=edge_source,
+                                  absent=tuple(absent)))
         return refs
 
     @staticmethod
-    def _colors_path(root: Path, sequence: str) -> Path | None:
-        """The sequence's colors.txt: beside its class maps' archive, or among the text files."""
-        for modality in ("classSegmentation", TEXT_ARCHIVE):
-            path = archive_root(root, modality) / sequence / COLORS_FILE
-            if path.exists() or path.is_symlink():
-                return path
-        return None
+    def _colors_path(root: Path, sequence: str) -> Path:
+        """The sequence's colors.txt: beside its class maps' archive, or among the text files
+        (where the release has it, so that is the place a missing one is named)."""
+        places = [archive_root(root, modality) / sequence / COLORS_FILE
+                  for modality in ("classSegmentation", TEXT_ARCHIVE)]
+        return next((path for path in places if path.exists() or path.is_symlink()), places[-1])
 
     def edge_sidecar(self, sources: Mapping[str, str]) -> str:
         """``[vkitti_2.0.3_rgb/]Scene01/clone/frames/rgb/Camera_0/rgb_00042.jpg`` ->
@@ -184,6 +184,13 @@ class VKitti2Converter(DatasetConverter):
             add_labels(sample, ref, {"semantic": (self.read(ref, "classes", read_vkitti2_classes, colors), "classes"),
                                      "instance": (self.read(ref, "instance", read_vkitti2_instance), "instance")})
         return sample
+
+
+def frame_listing(source: str, folder: Path) -> tuple[Path, str, Callable[[Path], str]]:
+    """What :func:`frames_from_modalities` lists of ``source``: its folder, its files' pattern
+    (``depth_*.png``) and the frame number a file name holds."""
+    _, _, _, prefix, suffix = FRAME_FILES[source]
+    return folder, f"{prefix}*{suffix}", frame_id(prefix, suffix)
 
 
 def frame_file(source: str, frame: str) -> str:

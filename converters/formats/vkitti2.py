@@ -17,6 +17,7 @@ Encodings (Naver Labs' Virtual KITTI 2 page and readme; docs/datasets/vkitti2.md
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -58,6 +59,7 @@ EXTRINSIC_VALUES = 16  # a 4 x 4 matrix, row by row
 SAME_FX_TOLERANCE = 1e-6  # relative
 SAME_ROTATION_TOLERANCE = 1e-3  # largest element difference of the two cameras' rotations
 CHANNEL_MAX = 255
+CACHED_CAMERA_FILES = 8  # intrinsic + extrinsic of the few sequences a worker is converting
 
 
 # ---------------------------------------------------------------- depth
@@ -88,16 +90,36 @@ def write_vkitti2_depth(path: PathLike, depth: np.ndarray) -> None:
 
 
 def _text_rows(path: PathLike, header_words: int) -> list[tuple[int, list[str]]]:
-    """(line number, tokens) of every non-empty line after the header (a first line whose last
-    token is not a number is the header)."""
+    """(line number, tokens) of every non-empty line after the header of a text file."""
+    return _rows(_text(path), header_words)
+
+
+def _text(path: PathLike) -> str:
     try:
-        text = read_file(path).decode("utf-8")
+        return read_file(path).decode("utf-8")
     except UnicodeDecodeError as err:
         raise FormatError(path, f"not a text file (byte {err.start} is not UTF-8)") from None
+
+
+def _rows(text: str, header_words: int) -> list[tuple[int, list[str]]]:
+    """(line number, tokens) of every non-empty line after the header (a first line whose last
+    token is not a number is the header)."""
     rows = [(number, line.split()) for number, line in enumerate(text.splitlines(), start=1) if line.strip()]
     if rows and not _is_number(rows[0][1][-1]) and len(rows[0][1]) >= header_words:
         rows = rows[1:]
     return rows
+
+
+@functools.lru_cache(maxsize=CACHED_CAMERA_FILES)
+def _rows_by_frame(text: str) -> dict[int, list[tuple[int, list[str]]]]:
+    """The ``frame cameraID ...`` rows of a camera file by frame number, split once per file
+    content: every frame of a sequence reads the same two files, and splitting them again for
+    each frame made the calibration cost grow with the sequence's length. Callers only read it."""
+    index: dict[int, list[tuple[int, list[str]]]] = {}
+    for number, tokens in _rows(text, 2):
+        if tokens[0].isdigit():
+            index.setdefault(int(tokens[0]), []).append((number, tokens))
+    return index
 
 
 def _is_number(token: str) -> bool:
@@ -142,9 +164,7 @@ def _write_text(path: PathLike, lines: Sequence[str]) -> None:
 def _camera_rows(path: PathLike, frame: int, values: int) -> dict[int, list[float]]:
     """camera id -> its values on the rows of ``frame`` (``frame cameraID v1 .. vN`` lines)."""
     found: dict[int, list[float]] = {}
-    for number, tokens in _text_rows(path, 2):
-        if not tokens[0].isdigit() or int(tokens[0]) != frame:
-            continue
+    for number, tokens in _rows_by_frame(_text(path)).get(frame, ()):
         if len(tokens) != 2 + values or not tokens[1].isdigit():
             raise FormatError(path, f"line {number}: expected 'frame cameraID' and {values} numbers, "
                                     f"got {len(tokens)} fields")
