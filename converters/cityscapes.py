@@ -9,10 +9,10 @@ Expected tree (ROOT holds the type folders)::
          gtFine/{split}/{city}/..._gtFine_instanceIds.png     train and val only (test labels
                                ..._gtFine_labelIds.png        are not public)
 
-Every path is derived from the left image's stem, then checked.  Stored per sample: ``left``,
-``right``, ``disp`` + ``valid`` (disparity source ``sgm``), ``semantic`` (uint8 label ids),
-``instance`` (int32 instanceIds value, e.g. 26001), ``edge`` (depth edges, spec
-``cityscapes``; all 255 on the test split) and the calibration attribute.
+A sample is found from any of its files; every path is derived from the left image's stem, then
+checked.  Stored per sample: ``left``, ``right``, ``disp`` + ``valid`` (disparity source ``sgm``),
+``semantic`` (uint8 label ids), ``instance`` (int32 instanceIds value, e.g. 26001), ``edge``
+(depth edges, spec ``cityscapes``; all 255 on the test split) and the calibration attribute.
 """
 
 from __future__ import annotations
@@ -26,9 +26,10 @@ from converters.base import (
     DatasetConverter,
     RawSample,
     SampleRef,
+    frames_from_modalities,
+    implied_left,
     relative_posix,
     require_dir,
-    sorted_frames,
 )
 from converters.edges import EDGE_LABELS, EDGE_NONE
 from converters.formats.cityscapes import read_camera, read_cityscapes_disparity, read_cityscapes_labels
@@ -51,6 +52,16 @@ LABELS = {
 UNLABELLED_SPLITS = ("test",)  # gtFine test maps are placeholders, not labels
 
 
+def sample_lefts(root: Path, split: str, companions: Mapping[str, tuple[str, str]]) -> list[PurePosixPath]:
+    """The left images (``{city}/X_leftImg8bit.png``) that any file of a sample implies, sorted:
+    a frame missing its left image (or any companion) is still a sample, whose missing file is
+    then reported, never dropped."""
+    types = [("leftImg8bit", LEFT_SUFFIX), *companions.values()]
+    return frames_from_modalities((root / folder / split, f"*/*{suffix}",
+                                   implied_left(root / folder / split, suffix, LEFT_SUFFIX))
+                                  for folder, suffix in types)
+
+
 class CityscapesConverter(DatasetConverter):
     """Cityscapes stereo + gtFine (``dedge convert cityscapes``)."""
 
@@ -67,10 +78,10 @@ class CityscapesConverter(DatasetConverter):
         for folder, _suffix in companions.values():
             require_dir(root / folder / split, f"Cityscapes {folder}")
         refs = []
-        for left in sorted_frames(left_dir, f"*/*{LEFT_SUFFIX}"):
+        for left in sample_lefts(root, split, companions):
             city = left.parent.name
             stem = left.name[: -len(LEFT_SUFFIX)]
-            sources = {"left": relative_posix(left, root)}
+            sources = {"left": relative_posix(left_dir / left, root)}
             for name, (folder, suffix) in companions.items():
                 sources[name] = f"{folder}/{split}/{city}/{stem}{suffix}"
             refs.append(SampleRef(key=f"{self.name}/{split}/{city}/{stem}", split=split, root=str(root),

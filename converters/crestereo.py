@@ -10,10 +10,10 @@ Expected tree (docs/datasets/crestereo.md; ROOT is the ``crestereo`` folder that
               <uuid>_right.disp.png    the right view's disparity
     ROOT/shapenet/..., ROOT/reflective/..., ROOT/hole/...
 
-``<uuid>`` is a random UUID (``8ab6999d-ef29-4788-a174-f5dd01a834bc``); a sample is every
-``*_left.jpg`` of a category folder, its other files found by the same prefix. Stored per sample:
-``left``, ``right``, ``disp`` + ``valid``, ``disp_right`` + ``valid_right``, ``edge`` (disparity
-discontinuities, or all 255). There is no official split: every pair is ``train``.
+``<uuid>`` is a random UUID (``8ab6999d-ef29-4788-a174-f5dd01a834bc``); a sample is every uuid
+that any of its four files names in a category folder, its other files found by the same prefix.
+Stored per sample: ``left``, ``right``, ``disp`` + ``valid``, ``disp_right`` + ``valid_right``,
+``edge`` (disparity discontinuities, or all 255). There is no official split: every pair is ``train``.
 """
 
 from __future__ import annotations
@@ -22,7 +22,14 @@ from collections.abc import Mapping
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from converters.base import DatasetConverter, RawSample, SampleRef, relative_posix, sorted_frames
+from converters.base import (
+    DatasetConverter,
+    RawSample,
+    SampleRef,
+    frames_from_modalities,
+    implied_left,
+    relative_posix,
+)
 from converters.depth_common import ALL, check_options, selected, selector_option
 from converters.disparity_common import add_disparities, edge_source_option, stereo_pair
 from converters.edges import EDGE_DISPARITY
@@ -36,6 +43,13 @@ LEFT_SUFFIX = "_left.jpg"
 # source name -> file name suffix after the uuid
 SUFFIXES = {"left": LEFT_SUFFIX, "right": "_right.jpg", "disp": "_left.disp.png", "disp_right": "_right.disp.png"}
 EDGE_SUFFIX = "_left.depth_edge.png"
+
+
+def category_frames(folder: Path) -> list[PurePosixPath]:
+    """The left views' names (``<uuid>_left.jpg``) that any file of a category folder implies, so
+    a pair missing its left view (or a disparity) is a sample whose missing file is reported."""
+    return frames_from_modalities((folder, f"*{suffix}", implied_left(folder, suffix, LEFT_SUFFIX))
+                                  for suffix in SUFFIXES.values())
 
 
 class CREStereoConverter(DatasetConverter):
@@ -66,7 +80,7 @@ class CREStereoConverter(DatasetConverter):
                                     "in it")
         refs = []
         for name in selected(found, category, "category folder", self.name, root):
-            for left in sorted_frames(root / name, f"*{LEFT_SUFFIX}"):
+            for left in category_frames(root / name):
                 uuid = left.name[: -len(LEFT_SUFFIX)]
                 sources = {source: relative_posix(root / name / f"{uuid}{suffix}", root)
                            for source, suffix in SUFFIXES.items()}

@@ -67,7 +67,7 @@ class Eth3dConverter(DatasetConverter):
         edges = edge_source_of_split(edge_source, split == TRAINING)
         base, folder = self._split_folder(Path(root), split)
         gt_dir = base / GT_FOLDER if (base / GT_FOLDER).is_dir() else None
-        scenes = scene_folders(folder)
+        scenes = self._scenes(folder, gt_dir if split == TRAINING else None)
         if not scenes:
             raise FileNotFoundError(f"{folder}: no ETH3D scene folders in it")
         refs = []
@@ -80,6 +80,15 @@ class Eth3dConverter(DatasetConverter):
                                   sources={name: relative_posix(path, base) for name, path in files.items()},
                                   frame=scene.name, edge_source=edges))
         return refs
+
+    @staticmethod
+    def _scenes(folder: Path, gt_dir: Path | None) -> list[Path]:
+        """The scene folders of the split, and those only the ground truth has (under the split's
+        folder, where their missing views are then reported, never dropped)."""
+        names = {scene.name for scene in scene_folders(folder)}
+        if gt_dir is not None:
+            names.update(scene.name for scene in scene_folders(gt_dir))
+        return [folder / name for name in sorted(names)]
 
     @staticmethod
     def _split_folder(root: Path, split: str) -> tuple[Path, Path]:

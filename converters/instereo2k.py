@@ -10,9 +10,10 @@ folder holding it)::
          train/part2/...
          test/000040/left.png, right.png, left_disp.png, right_disp.png
 
-Every folder below the split that holds a ``left.png`` is one sample, at any depth (the download
-nests train/ in part folders, test/ not; torchvision's layout, ``train/<scene>/``, is found
-too). Stored per sample: ``left``, ``right``, ``disp`` + ``valid``, ``disp_right`` +
+Every folder below the split that holds one of these files, or nothing at all (an emptied sample),
+is one sample, at any depth (the download nests train/ in part folders, test/ not; torchvision's
+layout, ``train/<scene>/``, is found too); ROOT's ``InStereo2K`` folder may be spelled in any
+case. Stored per sample: ``left``, ``right``, ``disp`` + ``valid``, ``disp_right`` +
 ``valid_right`` (when the sample has ``right_disp.png``), ``edge`` (disparity discontinuities, or
 all 255). Disparity is **code / 100** (YuhuaXu/StereoDataset); torchvision's / 1024 is a bug
 (pytorch/vision#7129).
@@ -29,9 +30,9 @@ from converters.base import (
     RawSample,
     SampleRef,
     dataset_root,
+    frames_from_modalities,
     relative_posix,
     require_dir,
-    sorted_frames,
 )
 from converters.depth_common import check_options, warn_absent
 from converters.disparity_common import add_disparities, edge_source_option, exists, stereo_pair
@@ -48,13 +49,31 @@ OPTIONAL = ("disp_right",)
 EDGE_FILE = "depth_edge.png"
 
 
+def sample_lefts(split_dir: Path) -> list[PurePosixPath]:
+    """The left view (relative to ``split_dir``) of every sample folder, sorted: each folder that
+    holds any of a sample's files, and each empty folder (an emptied sample), so that a sample
+    missing its left view is reported naming it instead of vanishing."""
+    def implied_left(path: Path) -> PurePosixPath:
+        return PurePosixPath(relative_posix(path.parent, split_dir), FILES["left"])
+
+    lefts = set(frames_from_modalities((split_dir, f"**/{file}", implied_left) for file in FILES.values()))
+    lefts.update(implied_left(folder / FILES["left"]) for folder in _empty_folders(split_dir))
+    return sorted(lefts)
+
+
+def _empty_folders(split_dir: Path) -> list[Path]:
+    """Folders below ``split_dir`` with nothing in them (hidden ones aside)."""
+    return [folder for folder in split_dir.glob("**") if folder != split_dir and not folder.name.startswith(".")
+            and folder.is_dir() and not any(folder.iterdir())]
+
+
 class InStereo2kConverter(DatasetConverter):
     """InStereo2K (``dedge convert instereo2k``)."""
 
     name = "instereo2k"
     splits = catalog.facts("instereo2k").splits
     summary = ("InStereo2K (indoor, structured-light disparity for both views, no labels): ROOT holds "
-               f"train/ and test/, or {FOLDER}/.\n\n"
+               f"train/ and test/, or {FOLDER}/ (spelled in any case).\n\n"
                "Disparity is the 16-bit PNG value / 100 (the dataset's readme; torchvision's / 1024 is "
                "pytorch/vision#7129), 0 invalid. Edges come from the disparity.")
     options = (edge_source_option(),)
@@ -65,9 +84,9 @@ class InStereo2kConverter(DatasetConverter):
         base = dataset_root(Path(root), FOLDER, split)
         split_dir = require_dir(base / split, f"InStereo2K {split}")
         refs, lacking = [], []
-        for left in sorted_frames(split_dir, f"**/{FILES['left']}"):
-            folder = left.parent
-            place = folder.relative_to(split_dir).as_posix()
+        for left in sample_lefts(split_dir):
+            folder = split_dir / left.parent
+            place = left.parent.as_posix()
             names = [name for name in FILES if name not in OPTIONAL or exists(folder / FILES[name])]
             absent = tuple(FILES[name] for name in OPTIONAL if name not in names)
             if absent:

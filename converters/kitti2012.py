@@ -35,13 +35,12 @@ from converters.base import (
     dataset_root,
     relative_posix,
     require_dir,
-    sorted_frames,
 )
 from converters.edges import EDGE_DISPARITY, EDGE_NONE
 from converters.formats.image import read_image
 from converters.formats.kitti import read_kitti_disparity
 from converters.formats.kitti_calib import KITTI2012_COLOUR_PAIR
-from converters.kitti_common import STEREO_FRAME_PATTERN, TRAINING, calib_name, calibration_attrs
+from converters.kitti_common import TRAINING, calib_name, calibration_attrs, stereo_frames
 from dedge_data import catalog
 from dedge_data.catalog import DISPARITY_GT_LIDAR, DISPARITY_NONE
 
@@ -69,7 +68,7 @@ class Kitti2012Converter(DatasetConverter):
         if edge_source == EDGE_DISPARITY and split != TRAINING:
             raise ValueError(f"kitti2012: --edge-source disparity needs ground truth; {split} has none")
         base = dataset_root(Path(root), FOLDER, split)
-        left_dir = require_dir(base / split / "colored_0", "KITTI 2012 left views (colored_0)")
+        require_dir(base / split / "colored_0", "KITTI 2012 left views (colored_0)")
         require_dir(base / split / "colored_1", "KITTI 2012 right views (colored_1)")
         folders = {"left": "colored_0", "right": "colored_1"}
         if split == TRAINING:
@@ -82,7 +81,8 @@ class Kitti2012Converter(DatasetConverter):
             warnings.warn(f"kitti2012: {base / split} has no {CALIB_FOLDER}/; recorded as absent "
                           "(samples get no calibration attribute)", UserWarning, stacklevel=2)
         refs = []
-        for left in sorted_frames(left_dir, STEREO_FRAME_PATTERN):
+        frame_dirs = [base / split / folder for folder in folders.values()]
+        for left in stereo_frames(frame_dirs, None if absent else calib_dir):
             # pair by file name, never by position in separate listings (pytorch/vision#7128)
             sources = {name: relative_posix(base / split / folder / left.name, base)
                        for name, folder in folders.items()}

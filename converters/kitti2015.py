@@ -44,13 +44,12 @@ from converters.base import (
     dataset_root,
     relative_posix,
     require_dir,
-    sorted_frames,
 )
 from converters.edges import EDGE_LABELS, EDGE_NONE
 from converters.formats.image import read_image
 from converters.formats.kitti import read_kitti_disparity, read_kitti_instance, read_kitti_semantic, read_obj_map
 from converters.formats.kitti_calib import KITTI2015_COLOUR_PAIR
-from converters.kitti_common import STEREO_FRAME_PATTERN, TRAINING, calib_name, calibration_attrs
+from converters.kitti_common import TRAINING, calib_name, calibration_attrs, stereo_frames
 from dedge_data import catalog
 from dedge_data.catalog import DISPARITY_GT_LIDAR, DISPARITY_NONE
 
@@ -79,7 +78,7 @@ class Kitti2015Converter(DatasetConverter):
         self.check_split(split)
         base = dataset_root(Path(root), FOLDER, split)
         split_dir = base / split
-        left_dir = require_dir(split_dir / "image_2", "KITTI 2015 left views (image_2)")
+        require_dir(split_dir / "image_2", "KITTI 2015 left views (image_2)")
         require_dir(split_dir / "image_3", "KITTI 2015 right views (image_3)")
         folders = {"left": "image_2", "right": "image_3"}
         absent: list[str] = []
@@ -104,7 +103,10 @@ class Kitti2015Converter(DatasetConverter):
                              if "semantics" in absent else ""), UserWarning, stacklevel=2)
         edge_source = EDGE_LABELS if label_dir is not None else EDGE_NONE
         refs = []
-        for left in sorted_frames(left_dir, STEREO_FRAME_PATTERN):
+        frame_dirs = [split_dir / folder for folder in folders.values()]
+        if label_dir is not None:
+            frame_dirs += [label_dir / "instance", label_dir / "semantic"]  # semantic/ when the tree has it
+        for left in stereo_frames(frame_dirs, calib_dir):
             # pair by file name, never by position in separate listings (pytorch/vision#7128)
             sources = {name: relative_posix(split_dir / folder / left.name, base)
                        for name, folder in folders.items()}

@@ -10,18 +10,19 @@ Expected tree (ROOT holds the subset folders; each modality is its own top folde
          (Driving and Monkaa have the same modality folders, and no TRAIN/TEST split: they are
          all training data, so ``split="test"`` takes FlyingThings3D TEST only)
 
-Every other path is derived from the left image's path by swapping the modality folder and the
-``left`` component, then checked.  Stored per sample: ``left``, ``right``, ``disp`` + ``valid``,
-``disp_right`` + ``valid_right`` (dense: valid everywhere), ``occlusion`` (left-right
-consistency of the two disparity maps), ``instance`` (object_index ids, when the tree has them)
-and ``edge`` (depth edges with every object a thing of class 0, spec ``sceneflow``).
+A sample is found from any of its files (either view, either disparity map, object_index); every
+other path is derived from the left image's path by swapping the modality folder and the ``left``
+component, then checked, so a missing file is reported naming it.  Stored per sample: ``left``,
+``right``, ``disp`` + ``valid``, ``disp_right`` + ``valid_right`` (dense: valid everywhere),
+``occlusion`` (left-right consistency of the two disparity maps), ``instance`` (object_index ids,
+when the tree has them) and ``edge`` (depth edges with every object a thing of class 0, spec ``sceneflow``).
 """
 
 from __future__ import annotations
 
 import functools
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path, PurePosixPath
 from typing import Any
 
@@ -35,9 +36,9 @@ from converters.base import (
     RawSample,
     SampleError,
     SampleRef,
+    frames_from_modalities,
     relative_posix,
     require_dir,
-    sorted_frames,
 )
 from converters.edges import EDGE_DISPARITY, EDGE_LABELS, EDGE_NONE
 from converters.formats.image import read_image
@@ -66,6 +67,30 @@ BASELINE = 1.0
 # cv2.remap takes coordinates as 16-bit integers, so it serves frames narrower than this;
 # wider ones use the numpy gather.
 REMAP_MAX_SIZE = 2**15 - 1
+
+
+def sample_lefts(frames_dir: Path, disp_dir: Path, labels_dir: Path | None, pattern: str) -> list[PurePosixPath]:
+    """The left views (relative to ``frames_dir``) that any file of a sample implies, sorted: both
+    views, both disparity maps and the object_index map, so a frame missing its left view (or any
+    other file) is still a sample, whose missing file is reported.
+
+    ``pattern`` lists the left views below ``frames_dir`` (``TRAIN/*/*/left/*.png``).
+    """
+    views = [pattern, pattern.replace("/left/", "/right/")]
+    maps = [view.removesuffix(".png") + ".pfm" for view in views]  # disparity (and object_index) maps
+    listings = [(frames_dir, view, _implied_left(frames_dir)) for view in views]
+    listings += [(disp_dir, disp, _implied_left(disp_dir)) for disp in maps]
+    if labels_dir is not None:
+        listings.append((labels_dir, maps[0], _implied_left(labels_dir)))
+    return frames_from_modalities(listings)
+
+
+def _implied_left(folder: Path) -> Callable[[Path], PurePosixPath]:
+    """``to_id`` of a modality ``folder``: ``.../NNNN/right/0006.pfm`` -> ``.../NNNN/left/0006.png``."""
+    def to_id(path: Path) -> PurePosixPath:
+        relative = PurePosixPath(relative_posix(path, folder))
+        return relative.parent.parent / "left" / f"{relative.stem}.png"
+    return to_id
 
 
 class SceneFlowConverter(DatasetConverter):
@@ -145,10 +170,11 @@ class SceneFlowConverter(DatasetConverter):
                      has_labels: bool) -> list[SampleRef]:
         folder, patterns = SUBSETS[subset]
         frames_dir = require_dir(root / folder / PASSES[pass_], f"SceneFlow {subset} {PASSES[pass_]}")
-        require_dir(root / folder / "disparity", f"SceneFlow {subset} disparity")
+        disp_dir = require_dir(root / folder / "disparity", f"SceneFlow {subset} disparity")
+        labels_dir = root / folder / OBJECT_INDEX if has_labels else None
         refs = []
-        for left in sorted_frames(frames_dir, patterns[split]):
-            rel = PurePosixPath(relative_posix(left, frames_dir))  # e.g. TRAIN/A/0000/left/0006.png
+        # rel: the left view below frames_dir, e.g. TRAIN/A/0000/left/0006.png
+        for rel in sample_lefts(frames_dir, disp_dir, labels_dir, patterns[split]):
             sequence, frame = rel.parent.parent, rel.stem
             right = sequence / "right" / rel.name
             sources = {

@@ -32,9 +32,10 @@ from converters.base import (
     RawSample,
     SampleRef,
     dataset_root,
+    frames_from_modalities,
+    implied_left,
     relative_posix,
     require_dir,
-    sorted_frames,
 )
 from converters.depth_common import check_options
 from converters.disparity_common import add_fields, check_frame_size, edge_source_option, stereo_pair
@@ -81,7 +82,9 @@ class SintelConverter(DatasetConverter):
         for name, folder in folders.items():
             require_dir(folder, f"Sintel {folder.name}")
         refs = []
-        for left in sorted_frames(folders["left"], FRAME_PATTERN):
+        # a frame any folder lists is a sample, so one missing its left view (or a mask) is reported
+        frames = frames_from_modalities((folder, FRAME_PATTERN, implied_left(folder)) for folder in folders.values())
+        for left in frames:
             # pair by scene and frame name, never by position in separate listings
             scene = left.parent.name
             sources = {name: relative_posix(folder / scene / left.name, base) for name, folder in folders.items()}
