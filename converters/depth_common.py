@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from converters.base import ConverterOption, DatasetConverter, RawSample, SampleRef
+from converters.base import ConverterOption, DatasetConverter, RawSample, SampleRef, require_dir
 from converters.formats.kitti_calib import StereoCalib
 from dedge_data.catalog import DISPARITY_GT_DENSE
 
@@ -132,6 +132,17 @@ def warn_absent(dataset: str, missing: Mapping[str, Sequence[str]], consequence:
     if parts:
         common = f": {consequence}" if isinstance(consequence, str) else ""
         warnings.warn(f"{dataset}: {'; '.join(parts)}{common}; recorded as absent", UserWarning, stacklevel=3)
+
+
+def require_in_some(folders: Sequence[Path], what: str) -> None:
+    """FileNotFoundError naming the first of ``folders`` (one per sequence of the run) when none
+    exists: a modality missing from every sequence is a tree without it, stopped with one line.
+
+    One missing from some sequences only stops nothing: their frames are still listed from
+    their other files, so each is a ``missing file`` error (or skip record) naming the file.
+    """
+    if folders and not any(folder.is_dir() for folder in folders):
+        require_dir(folders[0], what)
 
 
 def frame_id(prefix: str, suffix: str) -> Callable[[Path], str]:

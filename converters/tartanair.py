@@ -32,7 +32,6 @@ from converters.base import (
     SampleRef,
     frames_from_modalities,
     relative_posix,
-    require_dir,
 )
 from converters.depth_common import (
     ALL,
@@ -41,6 +40,7 @@ from converters.depth_common import (
     depth_sample,
     frame_id,
     held_out_option,
+    require_in_some,
     selected,
     selector_option,
     split_of,
@@ -66,6 +66,8 @@ FRAME_FILES = {"left": ("image_left", "_left.png"), "right": ("image_right", "_r
                "depth": ("depth_left", "_left_depth.npy"), "depth_right": ("depth_right", "_right_depth.npy"),
                "seg": ("seg_left", "_left_seg.npy")}
 OPTIONAL = ("depth_right", "seg")
+# folders a run stops without when every trajectory lacks them (checked in this order)
+REQUIRED_FOLDERS = {"depth_left": "TartanAir depth_left", "image_left": "TartanAir image_left"}
 EDGE_FILES = (f"{EDGE_FOLDER}_left", f"_left_{EDGE_FOLDER}.png")
 
 
@@ -101,12 +103,14 @@ class TartanAirConverter(DatasetConverter):
                   for level in wanted if (found[name] / level).is_dir()]
         if not levels:
             raise FileNotFoundError(f"{root}: no {'/'.join(wanted)} trajectories of environment {env}")
+        trajectories = [(env_name, trajectory) for env_name, level in levels if split_of(env_name, test_env) == split
+                        for trajectory in sorted(p for p in level.glob("P*") if p.is_dir())]
+        for folder, what in REQUIRED_FOLDERS.items():
+            require_in_some([trajectory / folder for _, trajectory in trajectories], what)
         refs: list[SampleRef] = []
         missing: dict[str, list[str]] = {"seg_left": [], "depth_right": []}
-        for env_name, level in levels:
-            if split_of(env_name, test_env) == split:
-                for trajectory in sorted(p for p in level.glob("P*") if p.is_dir()):
-                    refs += self._trajectory_refs(root, split, env_name, trajectory, missing)
+        for env_name, trajectory in trajectories:
+            refs += self._trajectory_refs(root, split, env_name, trajectory, missing)
         warn_absent(self.name, missing, {"seg_left": "edge maps are all 255 (edge source none) there",
                                          "depth_right": "disp_right is not stored there"})
         return refs
@@ -115,9 +119,8 @@ class TartanAirConverter(DatasetConverter):
                          missing: dict[str, list[str]]) -> list[SampleRef]:
         """The frames of one trajectory, each found from every file it needs (views, depths,
         segmentation), so whichever is missing is that frame's ``missing file`` error (or skip
-        record), never a vanished frame."""
-        require_dir(trajectory / FRAME_FILES["depth"][0], "TartanAir depth_left")
-        require_dir(trajectory / "image_left", "TartanAir image_left")
+        record), never a vanished frame: a trajectory without its ``image_left`` or ``depth_left``
+        folder too, while another trajectory of the run has it."""
         place = f"{env}/{trajectory.parent.name}/{trajectory.name}"
         names = list(FRAME_FILES)
         absent = []

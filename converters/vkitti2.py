@@ -32,7 +32,6 @@ from converters.base import (
     SampleRef,
     frames_from_modalities,
     relative_posix,
-    require_dir,
 )
 from converters.depth_common import (
     ALL,
@@ -42,6 +41,7 @@ from converters.depth_common import (
     depth_sample,
     frame_id,
     held_out_option,
+    require_in_some,
     selected,
     selector_option,
     split_of,
@@ -73,6 +73,10 @@ FRAME_FILES = {
     "instance": ("instanceSegmentation", "instanceSegmentation", LEFT, "instancegt_", ".png"),
 }
 LABEL_SOURCES = ("classes", "instance")
+FRAMES_NEED = ("left", "right", "depth")  # a sequence is found from any of these folders
+# folders a run stops without when every sequence lacks them (checked in this order)
+REQUIRED_FOLDERS = {"depth": f"Virtual KITTI 2 depth ({VERSION_PREFIX}depth)",
+                    "left": f"Virtual KITTI 2 left views ({VERSION_PREFIX}rgb)"}
 TEXT_ARCHIVE = "textgt"
 CAMERA_FILES = {"intrinsic": "intrinsic.txt", "extrinsic": "extrinsic.txt"}
 COLORS_FILE = "colors.txt"
@@ -103,23 +107,34 @@ class VKitti2Converter(DatasetConverter):
         self.check_split(split)
         check_options(self, scene=scene, variation=variation, test_scene=test_scene)
         root = Path(root)
-        rgb_root = archive_root(root, "rgb")
-        found = sorted(p.name for p in rgb_root.glob("Scene*") if p.is_dir())
-        if not found:
-            raise FileNotFoundError(f"{root}: no Virtual KITTI 2 scene folder (SceneNN/) in it or in "
-                                    f"{VERSION_PREFIX}rgb/")
+        sequences = self._split_sequences(root, split, scene, variation, test_scene)
+        for name, what in REQUIRED_FOLDERS.items():
+            require_in_some([frame_folder(root, sequence, name) for sequence in sequences], what)
         refs: list[SampleRef] = []
         missing: dict[str, list[str]] = {"segmentation": [], "right-view depth": []}
-        for scene_name in selected(found, scene, "scene", self.name, rgb_root):
-            if split_of(scene_name, test_scene) != split:
-                continue
-            variations = sorted(p.parent.parent.parent.name
-                                for p in (rgb_root / scene_name).glob(f"*/frames/rgb/{LEFT}") if p.is_dir())
-            for variation_name in selected(variations, variation, "variation", self.name, rgb_root / scene_name):
-                refs += self._sequence_refs(root, split, f"{scene_name}/{variation_name}", missing)
+        for sequence in sequences:
+            refs += self._sequence_refs(root, split, sequence, missing)
         warn_absent(self.name, missing, {"segmentation": "edge maps are all 255 (edge source none) there",
                                          "right-view depth": "disp_right is not stored there"})
         return refs
+
+    def _split_sequences(self, root: Path, split: str, scene: str, variation: str, test_scene: str) -> list[str]:
+        """The ``SceneNN/variation`` sequences of ``split`` that the options pick, each found from
+        any folder its frames need (either view, the depth), so one whose left views or depth
+        folder is missing is still there and each of its frames names the missing file."""
+        rgb_root = archive_root(root, "rgb")
+        found = sorted({p.name for modality in ("rgb", "depth")
+                        for p in archive_root(root, modality).glob("Scene*") if p.is_dir()})
+        if not found:
+            raise FileNotFoundError(f"{root}: no Virtual KITTI 2 scene folder (SceneNN/) in it or in "
+                                    f"{VERSION_PREFIX}rgb/")
+        sequences = []
+        for scene_name in selected(found, scene, "scene", self.name, rgb_root):
+            if split_of(scene_name, test_scene) == split:
+                variations = selected(variations_of(root, scene_name), variation, "variation", self.name,
+                                      rgb_root / scene_name)
+                sequences += [f"{scene_name}/{name}" for name in variations]
+        return sequences
 
     def _sequence_refs(self, root: Path, split: str, sequence: str,
                        missing: dict[str, list[str]]) -> list[SampleRef]:
@@ -129,12 +144,10 @@ class VKitti2Converter(DatasetConverter):
         files and ``colors.txt`` are sources of every frame: whichever is missing is that
         frame's ``missing file`` error (or skip record), never a vanished frame or a stopped run.
         """
-        folders = {name: archive_root(root, modality) / sequence / "frames" / folder / camera
-                   for name, (modality, folder, camera, _, _) in FRAME_FILES.items()}
-        require_dir(folders["depth"], f"Virtual KITTI 2 depth ({VERSION_PREFIX}depth)")
+        folders = {name: frame_folder(root, sequence, name) for name in FRAME_FILES}
         shared = {name: relative_posix(archive_root(root, TEXT_ARCHIVE) / sequence / file, root)
                   for name, file in CAMERA_FILES.items()}
-        names = ["left", "right", "depth"]
+        names = list(FRAMES_NEED)
         absent: list[str] = []
         if folders["depth_right"].is_dir():
             names.append("depth_right")
@@ -191,6 +204,23 @@ def frame_listing(source: str, folder: Path) -> tuple[Path, str, Callable[[Path]
     (``depth_*.png``) and the frame number a file name holds."""
     _, _, _, prefix, suffix = FRAME_FILES[source]
     return folder, f"{prefix}*{suffix}", frame_id(prefix, suffix)
+
+
+def variations_of(root: Path, scene: str) -> list[str]:
+    """The variations of ``scene`` that have any of the folders every frame needs, sorted."""
+    found = set()
+    for source in FRAMES_NEED:
+        modality, folder, camera, _, _ = FRAME_FILES[source]
+        scene_folder = archive_root(root, modality) / scene
+        found |= {p.parent.parent.parent.name for p in scene_folder.glob(f"*/frames/{folder}/{camera}") if p.is_dir()}
+    return sorted(found)
+
+
+def frame_folder(root: Path, sequence: str, source: str) -> Path:
+    """The folder of a sequence's ``source`` files (``depth`` ->
+    ``[vkitti_2.0.3_depth/]Scene01/clone/frames/depth/Camera_0``)."""
+    modality, folder, camera, _, _ = FRAME_FILES[source]
+    return archive_root(root, modality) / sequence / "frames" / folder / camera
 
 
 def frame_file(source: str, frame: str) -> str:

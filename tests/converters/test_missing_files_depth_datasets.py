@@ -193,3 +193,62 @@ def test_camera_files_parsed_once_per_content_are_read_again_when_rewritten(copy
     intrinsic.write_text(text.replace(fx, changed))
     assert read_vkitti2_calib(intrinsic, extrinsic, 0).fx == pytest.approx(before.fx + 1)
     assert read_vkitti2_calib(intrinsic, extrinsic, 1).fx == pytest.approx(before.fx + 1)
+
+
+def with_two_train_sequences(copy_of, dataset: str) -> Path:
+    """A copy of the tree with two train sequences (TartanAir's P000 copied to P001)."""
+    root = copy_of(dataset)
+    if dataset == "tartanair":
+        shutil.copytree(root / "abandonedfactory/Easy/P000", root / "abandonedfactory/Easy/P001")
+    return root
+
+
+def remove_from_first_sequence(root: Path, dataset: str, field: str) -> None:
+    """Remove the left views or depths of the first sequence: their folder (VKITTI2, TartanAir)
+    or, where a frame's files lie together in the scene folder (FallingThings), each file."""
+    where = SEQUENCES[dataset]
+    if dataset == "fallingthings":
+        for k in range(N):
+            (root / where.of(field, k)).unlink()
+    else:
+        shutil.rmtree((root / where.of(field, 0)).parent)
+
+
+@pytest.mark.parametrize("field", ["depth", "left"])
+@pytest.mark.parametrize("dataset", list(SEQUENCES))
+def test_a_sequence_without_its_depth_or_left_view_folder_is_skipped_and_the_other_converted(
+        dataset, field, copy_of, tmp_path):
+    """One sequence's ``depth/Camera_0`` / ``depth_left`` (or left-view folder) missing stops no
+    run: each of its frames names its missing file, and the other sequence is converted."""
+    root = with_two_train_sequences(copy_of, dataset)
+    everything = keys_of(dataset, root)
+    where = SEQUENCES[dataset]
+    remove_from_first_sequence(root, dataset, field)
+    broken = [(where.of("key", k), f"{where.of('key', k)}: {where.of(field, k)}: missing file") for k in range(N)]
+    assert len(everything) == 2 * N and all(key in everything for key, _ in broken)
+
+    assert_fails_naming(convert(dataset, root, tmp_path / "fail"), broken[0][1])
+    assert_skipped(convert(dataset, root, tmp_path / "skip", "--on-error", "skip"), tmp_path / "skip",
+                   [key for key in everything if key not in dict(broken)], broken)
+
+
+@pytest.mark.parametrize("dataset, folders, line", [
+    ("vkitti2", ["Scene01/clone/frames/depth/Camera_0", "Scene18/clone/frames/depth/Camera_0"],
+     "Scene01/clone/frames/depth/Camera_0: Virtual KITTI 2 depth (vkitti_2.0.3_depth) not found"),
+    ("vkitti2", ["Scene01/clone/frames/rgb/Camera_0", "Scene18/clone/frames/rgb/Camera_0"],
+     "Scene01/clone/frames/rgb/Camera_0: Virtual KITTI 2 left views (vkitti_2.0.3_rgb) not found"),
+    ("tartanair", ["abandonedfactory/Easy/P000/depth_left", "abandonedfactory/Easy/P001/depth_left"],
+     "abandonedfactory/Easy/P000/depth_left: TartanAir depth_left not found"),
+    ("tartanair", ["abandonedfactory/Easy/P000/image_left", "abandonedfactory/Easy/P001/image_left"],
+     "abandonedfactory/Easy/P000/image_left: TartanAir image_left not found"),
+])
+def test_a_tree_without_depth_or_left_views_in_every_sequence_stops_naming_the_folder(
+        dataset, folders, line, copy_of, tmp_path):
+    """Missing from every sequence of the run, the modality is missing from the tree: one line
+    naming the first sequence's folder, also with ``--on-error skip`` (no sample was listed)."""
+    root = with_two_train_sequences(copy_of, dataset)
+    for folder in folders:
+        shutil.rmtree(root / folder)
+    for mode in ("fail", "skip"):
+        result = convert(dataset, root, tmp_path / mode, "--on-error", mode)
+        assert_fails_naming(result, f"{root}/{line}")
