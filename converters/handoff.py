@@ -14,7 +14,8 @@ the system when the writer drops them.
 
 A file is named ``dedge-<writer pid>-<worker pid>-<n>.sample``: a run killed before it received
 a sample leaves its file behind, and the next run's :func:`sweep_stale` removes the files of
-writer processes that no longer exist.
+writer processes that no longer exist; a run stopped by a signal kills its workers and removes
+their files itself (:func:`sweep_own`).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import itertools
 import os
 import re
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 from dedge_data.shards.encoded import EncodedSample
@@ -69,13 +71,24 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def sweep_stale(folder: Path | None = None) -> list[str]:
-    """Remove the handoff files of writer processes that are gone (killed runs); their names."""
+def _sweep(folder: Path | None, writer_gone: Callable[[int], bool]) -> list[str]:
+    """Remove the handoff files whose writer PID ``writer_gone`` picks; their names."""
     folder = handoff_dir() if folder is None else folder
     removed = []
     for path in folder.glob(f"{PREFIX}*{SUFFIX}"):
         match = _NAME.match(path.name)
-        if match and not _alive(int(match.group(1))):
+        if match and writer_gone(int(match.group(1))):
             path.unlink(missing_ok=True)
             removed.append(path.name)
     return sorted(removed)
+
+
+def sweep_stale(folder: Path | None = None) -> list[str]:
+    """Remove the handoff files of writer processes that are gone (killed runs); their names."""
+    return _sweep(folder, lambda writer: not _alive(writer))
+
+
+def sweep_own(folder: Path | None = None) -> list[str]:
+    """In the writer, once its pool has shut down: remove the files its workers left (a stop
+    killed them mid-sample, or prepared samples nobody took); their names."""
+    return _sweep(folder, lambda writer: writer == os.getpid())

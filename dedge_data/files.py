@@ -10,6 +10,7 @@ between the fsync and the rename.)
 
 from __future__ import annotations
 
+import glob
 import os
 import secrets
 from collections.abc import Iterator
@@ -21,6 +22,7 @@ from typing import IO
 NEW_FILE_MODE = 0o666
 TEMP_NAME_TRIES = 100
 TEMP_SUFFIX = ".tmp"  # a killed run's leftovers are "<name>.<random>.tmp"
+TEMP_NAME_HEX_DIGITS = 8  # the random part
 
 
 def fsync_directory(folder: str | os.PathLike) -> None:
@@ -37,6 +39,14 @@ def fsync_directory(folder: str | os.PathLike) -> None:
         os.close(fd)
 
 
+def temporaries_of(path: str | os.PathLike) -> list[Path]:
+    """The temporary files that killed atomic writes of ``path`` left (``name.<8 hex>.tmp``):
+    a rerun holding the folder's lock removes them."""
+    path = Path(path)
+    pattern = f"{glob.escape(path.name)}.{'[0-9a-f]' * TEMP_NAME_HEX_DIGITS}{TEMP_SUFFIX}"
+    return sorted(candidate for candidate in path.parent.glob(pattern) if candidate.is_file())
+
+
 def _new_temp_file(path: Path) -> tuple[int, Path]:
     """Create a new file beside ``path`` (exclusively) with mode ``NEW_FILE_MODE`` less the umask.
 
@@ -48,7 +58,7 @@ def _new_temp_file(path: Path) -> tuple[int, Path]:
     flags = (os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
              | getattr(os, "O_NOFOLLOW", 0))
     for _ in range(TEMP_NAME_TRIES):
-        tmp = path.with_name(f"{path.name}.{secrets.token_hex(4)}{TEMP_SUFFIX}")
+        tmp = path.with_name(f"{path.name}.{secrets.token_hex(TEMP_NAME_HEX_DIGITS // 2)}{TEMP_SUFFIX}")
         try:
             return os.open(tmp, flags, NEW_FILE_MODE), tmp
         except FileExistsError:
@@ -79,4 +89,4 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", *,
     fsync_directory(path.parent)
 
 
-__all__ = ["NEW_FILE_MODE", "TEMP_SUFFIX", "atomic_write", "fsync_directory"]
+__all__ = ["NEW_FILE_MODE", "TEMP_SUFFIX", "atomic_write", "fsync_directory", "temporaries_of"]

@@ -4,7 +4,8 @@
 same folder refuses at once instead of truncating the first one's partial shards. The kernel
 drops a ``flock`` when the last process holding its file description exits, so a lock left by a
 killed run never blocks: there is no stale state to clean up. The file holds the holder's PID,
-for the message, and is removed when the run ends; a run that finds, once it holds the lock,
+for the message, and is removed when the run ends (a run stopped by SIGINT or SIGTERM included:
+dedge_data.stops); a run that finds, once it holds the lock,
 that the file it locked is no longer the one at the path (removed by a finishing run meanwhile)
 starts over, so two runs can never hold two different lock files of one folder.
 
@@ -27,6 +28,8 @@ import time
 from pathlib import Path
 from types import TracebackType
 
+from dedge_data import stops
+
 LOCK_NAME = ".dedge.lock"
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 PARENT_POLL_S = 0.5  # watchdog period where PR_SET_PDEATHSIG is not available
@@ -47,6 +50,15 @@ class FolderLock:
 
     def __enter__(self) -> FolderLock:
         self.folder.mkdir(parents=True, exist_ok=True)
+        try:
+            with stops.deferred():   # a signal never falls between taking the lock and keeping it
+                self._take()
+        except BaseException:
+            self.__exit__(None, None, None)   # e.g. a stop asked for meanwhile: release, remove
+            raise
+        return self
+
+    def _take(self) -> None:
         while True:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)  # the umask applies
             try:
@@ -62,10 +74,9 @@ class FolderLock:
             if _same_file(fd, self.path):
                 break
             os.close(fd)  # locked a file a finishing run had just removed: take the new one
+        self._fd = fd
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()} {self.purpose}\n".encode())
-        self._fd = fd
-        return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
