@@ -11,7 +11,10 @@ The trainer writes checkpoints; evaluation and prediction only read them
 
 from __future__ import annotations
 
+import pickle
 import random
+import re
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +29,8 @@ CHECKPOINT_FORMAT = "dedge-agmnet-checkpoint"
 CHECKPOINT_VERSION = 1
 LAST_CHECKPOINT = "last.pt"
 BEST_CHECKPOINT = "best.pt"
+# the class in the message of torch's weights-only unpickler when it refuses a pickled object
+PICKLED_CLASS = re.compile(r"Unsupported (?:global: GLOBAL|class) ([\w.]+)")
 
 
 def plain(value: Any) -> Any:
@@ -93,15 +98,30 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     if not path.is_file():
         raise FileNotFoundError(f"{path}: checkpoint not found")
     try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
+        with warnings.catch_warnings():   # torch warns about pickle protocols of foreign files
+            warnings.simplefilter("ignore")
+            payload = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as err:  # torch raises several types for corrupt or foreign files
-        raise ValueError(f"{path}: not a readable checkpoint ({err})") from err
+        raise ValueError(f"{path}: {unreadable_reason(err)}") from err
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} file")
+        holds = "a dict" if isinstance(payload, dict) else f"a {type(payload).__name__}"
+        raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} file (it holds {holds} without "
+                         f"format {CHECKPOINT_FORMAT!r}: another program's weights?)")
     if payload.get("version") != CHECKPOINT_VERSION:
         raise ValueError(f"{path}: checkpoint version {payload.get('version')}, "
                          f"this code reads {CHECKPOINT_VERSION}")
     return payload
+
+
+def unreadable_reason(err: Exception) -> str:
+    """What a file ``torch.load(weights_only=True)`` refused is not, in one line: torch's own
+    message is many lines and advises ``weights_only=False``, which would run the file's code."""
+    refused = PICKLED_CLASS.search(str(err)) if isinstance(err, pickle.UnpicklingError) else None
+    if refused:
+        return (f"not a {CHECKPOINT_FORMAT} file: it pickles a {refused.group(1)} object (a whole "
+                f"saved model? another program's file?), which dedge never unpickles: that could run code")
+    return ("not a readable checkpoint: torch.load cannot read it "
+            "(empty, truncated, or not a file torch.save wrote)")
 
 
 def check_resumable(payload: dict, path: str | Path, variant: str, world_size: int,
@@ -122,9 +142,16 @@ def check_resumable(payload: dict, path: str | Path, variant: str, world_size: i
 def model_from_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> nn.Module:
     """Rebuild the network a checkpoint describes, load its weights and put it in eval mode."""
     payload = load_checkpoint(path)
+    missing = [key for key in ("model_config", "variant", "model") if key not in payload]
+    if missing:
+        raise ValueError(f"{path}: damaged {CHECKPOINT_FORMAT} file: no {', '.join(missing)}")
     if payload["model_config"] is None:
         raise ValueError(f"{path}: checkpoint of a model without a ModelConfig; rebuild it yourself")
     model_config = ModelConfig.from_dict(payload["model_config"])
     model = build_model(payload["variant"], model_config)
-    model.load_state_dict(payload["model"])
+    try:
+        model.load_state_dict(payload["model"])
+    except RuntimeError as err:   # torch's message lists every mismatched key, one per line
+        raise ValueError(f"{path}: damaged {CHECKPOINT_FORMAT} file: its weights do not fit the "
+                         f"{payload['variant']} network it names") from err
     return model.to(device).eval()

@@ -15,6 +15,7 @@ from typing import Any
 import click
 
 from converters.formats.errors import FormatError
+from dedge_data.params import FiniteFloatRange
 from dedge_data.shards.storage import ShardLocation
 from training.protocols import AUTO, COUNT_KEYS, NAMES as PROTOCOL_NAMES, PIXEL_METRICS, PROTOCOLS, score_files
 
@@ -22,6 +23,13 @@ EXISTING = click.Path(exists=True, path_type=Path)
 EXISTING_FILE = click.Path(exists=True, dir_okay=False, path_type=Path)
 MAC_SIZES = ((512, 256), (1248, 384))  # (W, H): the paper's training crop and a KITTI frame
 MAX_NAMED_FILES = 5  # a warning about files names this many, then counts the rest
+# Numbers an option may take: a count or size of at least 1, a finite positive float (nan and inf
+# pass click's own ranges), a seed NumPy accepts.
+POSITIVE_INT = click.IntRange(min=1)
+POSITIVE_FLOAT = FiniteFloatRange(min=0, min_open=True)
+SEED = click.IntRange(0, 2**32 - 1)
+MAX_DISP_HELP = ("Leave out ground truth >= this, a finite number > 0 (default: the protocol's; 192 for "
+                 "the SceneFlow ones, none otherwise).")
 
 
 def _echo_json(data: Any) -> None:
@@ -91,7 +99,8 @@ def _fail(err: Exception) -> None:
 @click.command("model-info")
 @click.argument("variant")
 @click.option("--tiny", is_flag=True, help="Describe the tiny test configuration instead.")
-@click.option("--max-disp", type=int, default=None, help="Maximum disparity (default: the model's 192).")
+@click.option("--max-disp", type=POSITIVE_INT, default=None,
+              help="Maximum disparity, a multiple of 16 (default: the model's 192).")
 @click.option("--json", "as_json", is_flag=True, help="Print the counts as JSON.")
 def model_info(variant: str, tiny: bool, max_disp: int | None, as_json: bool) -> None:
     """Parameter counts (all / inference-only) and MACs at 512x256 and 1248x384 of VARIANT."""
@@ -130,16 +139,17 @@ def _count(value: Any) -> str:
 @click.option("--variant", help="Network variant (psmnet, agmnet, agmnet-cv, dedge-agmnet-shared, dedge-agmnet).")
 @click.option("--out-dir", help="Folder for log.jsonl and checkpoints.")
 @click.option("--schedule", help="Schedule preset: sceneflow-pretrain, kitti-finetune, kitti-finetune-short, constant.")
-@click.option("--lr", type=float, help="Base learning rate (the paper: 1e-3).")
-@click.option("--epochs", type=int, help="Epochs (default: the preset's).")
-@click.option("--max-steps", type=int, help="Stop after this many optimiser steps in total.")
-@click.option("--batch-size", type=int, help="Global batch size (split over torchrun ranks).")
-@click.option("--crop", type=(int, int), default=None, metavar="H W", help="Random crop size.")
-@click.option("--max-disp", type=int, help="Maximum disparity.")
-@click.option("--edge-weight", type=float, help="The loss weight a (default: the preset's).")
-@click.option("--grad-clip", type=float, help="Clip the global gradient norm to this value.")
-@click.option("--workers", type=int, help="DataLoader worker processes per rank.")
-@click.option("--seed", type=int, help="Random seed.")
+@click.option("--lr", type=POSITIVE_FLOAT, help="Base learning rate, > 0 (the paper: 1e-3).")
+@click.option("--epochs", type=POSITIVE_INT, help="Epochs (default: the preset's).")
+@click.option("--max-steps", type=POSITIVE_INT, help="Stop after this many optimiser steps in total.")
+@click.option("--batch-size", type=POSITIVE_INT, help="Global batch size (split over torchrun ranks).")
+@click.option("--crop", type=(POSITIVE_INT, POSITIVE_INT), default=None, metavar="H W", help="Random crop size.")
+@click.option("--max-disp", type=POSITIVE_INT, help="Maximum disparity, a multiple of 16.")
+@click.option("--edge-weight", type=FiniteFloatRange(0, 1),
+              help="The loss weight a, in [0, 1] (default: the preset's).")
+@click.option("--grad-clip", type=POSITIVE_FLOAT, help="Clip the global gradient norm to this value (> 0).")
+@click.option("--workers", type=click.IntRange(min=0), help="DataLoader worker processes per rank.")
+@click.option("--seed", type=SEED, help="Random seed.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), help="Where to train.")
 @click.option("--model-size", type=click.Choice(["full", "tiny"]), help="Paper widths or the tiny test model.")
 @click.option("--amp/--no-amp", default=None, help="Mixed precision on CUDA (default on).")
@@ -193,8 +203,8 @@ PROTOCOL_HELP = ("Evaluation protocol: " + ", ".join(PROTOCOL_NAMES)
 @click.option("--dataset", "datasets", multiple=True, help="Only this dataset (repeatable).")
 @click.option("--protocol", type=click.Choice([AUTO, *PROTOCOL_NAMES]), default=AUTO, show_default=True,
               help=PROTOCOL_HELP + " auto: each sample's dataset's own (KITTI: kitti, SceneFlow: sceneflow-psmnet, ...).")
-@click.option("--max-disp", type=float, help="Leave out ground truth >= this (default: the protocol's; 192 for the SceneFlow ones, none otherwise).")
-@click.option("--max-samples", type=int, help="Score only the first N samples.")
+@click.option("--max-disp", type=POSITIVE_FLOAT, help=MAX_DISP_HELP)
+@click.option("--max-samples", type=POSITIVE_INT, help="Score only the first N samples.")
 @click.option("--workers", type=click.IntRange(min=0), default=0, show_default=True,
               help="DataLoader worker processes reading the shards.")
 @click.option("--device", default="auto", type=click.Choice(["auto", "cpu", "cuda"]), help="Where to run.")
@@ -239,7 +249,7 @@ def _report(summary: dict, per_image: bool, as_json: bool) -> None:
 @click.option("--obj-map", type=EXISTING, help="KITTI obj_map (file or folder) for D1-bg / D1-fg.")
 @click.option("--protocol", type=click.Choice(PROTOCOL_NAMES), default=PROTOCOL_NAMES[0], show_default=True,
               help=PROTOCOL_HELP)
-@click.option("--max-disp", type=float, help="Leave out ground truth >= this (default: the protocol's; 192 for the SceneFlow ones, none otherwise).")
+@click.option("--max-disp", type=POSITIVE_FLOAT, help=MAX_DISP_HELP)
 @click.option("--interpolate", is_flag=True,
               help="Fill holes in the estimate as the KITTI C++ devkit does (default: as the protocol treats holes; kitti: errors, as in disp_error.m).")
 @click.option("--per-image", is_flag=True, help="With --json, also list every image's metrics.")

@@ -21,12 +21,15 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 from dedge_data.shards.storage import is_url
 from training.schedules import PAPER_BASE_LR, get_preset
+
+NULL_MEANS = {"epochs": "the preset's length", "max_steps": "no step limit"}
 
 MODEL_SIZES = ("full", "tiny")
 DEVICES = ("auto", "cpu", "cuda")
@@ -111,10 +114,19 @@ class TrainConfig:
         for name in ("batch_size", "max_disp", "log_every"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        if self.lr <= 0:
-            raise ValueError(f"lr must be > 0, got {self.lr}")
+        self._check_optimisation_numbers()
         if self.edge_weight is not None and not 0.0 <= self.edge_weight <= 1.0:
             raise ValueError(f"edge_weight (a) must be in [0, 1], got {self.edge_weight}")
+
+    def _check_optimisation_numbers(self) -> None:
+        """nan passes a ``<= 0`` test, and ``epochs: 0`` would train nothing and report success."""
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"lr must be a finite number > 0, got {self.lr}")
+        if self.grad_clip is not None and not (math.isfinite(self.grad_clip) and self.grad_clip > 0):
+            raise ValueError(f"grad_clip must be a finite number > 0 (null: no clipping), got {self.grad_clip}")
+        for name in ("epochs", "max_steps"):
+            if getattr(self, name) is not None and getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1 (null: {NULL_MEANS[name]}), got {getattr(self, name)}")
 
     @property
     def resolved_epochs(self) -> int:

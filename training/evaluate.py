@@ -164,18 +164,45 @@ def scoring_dataset(shard_path: str | Path, split: str | None = None,
                         fields=scoring_fields(shard_path, split, datasets))
 
 
+def require_ground_truth(shard_path: str | Path, keys: Sequence[str], split: str | None,
+                         datasets: list[str] | None) -> None:
+    """Raise ValueError unless one of the samples ``keys`` has a valid ground-truth pixel.
+
+    Reads ``valid`` until the first sample with one (usually the first sample), so only a set
+    without ground truth is read through.
+    """
+    with ShardSet(shard_path) as shards:
+        if any(shards.read(key, fields=("valid",))["valid"].any() for key in keys):
+            return
+    selection = f"split {split!r}" if split is not None else "all splits"
+    if datasets:
+        selection += f", datasets {', '.join(datasets)}"
+    raise ValueError(f"{shard_path}: no ground truth to score in the {len(keys)} selected sample(s) "
+                     f"({selection}): valid is 0 at every pixel, as in a test split published without "
+                     f"disparity; evaluate a split with ground truth (--split), or predict with dedge predict")
+
+
+def _model_on(checkpoint_or_model: str | Path | nn.Module, device: torch.device) -> nn.Module:
+    """The network on ``device``: a model as given, or the one a checkpoint file describes."""
+    if isinstance(checkpoint_or_model, nn.Module):
+        return checkpoint_or_model.to(device)
+    return model_from_checkpoint(checkpoint_or_model, device)
+
+
 def evaluate(checkpoint_or_model: str | Path | nn.Module, shard_path: str | Path,
              split: str | None = None, datasets: list[str] | None = None,
              device: str | torch.device = "auto", max_disp: float | None = None,
              max_samples: int | None = None, progress: bool = True,
              protocol: str = PROTOCOL_KITTI, workers: int = 0) -> dict[str, Any]:
-    """Metrics of a checkpoint (or a model) on a shard set; the dict of :func:`evaluate_dataset`."""
+    """Metrics of a checkpoint (or a model) on a shard set; the dict of :func:`evaluate_dataset`.
+
+    Raises ValueError when no selected sample has ground truth (a test split), before running
+    the network: a table of dashes would look like a result.
+    """
     device = resolve_device(device)
-    if isinstance(checkpoint_or_model, nn.Module):
-        model = checkpoint_or_model.to(device)
-    else:
-        model = model_from_checkpoint(checkpoint_or_model, device)
+    model = _model_on(checkpoint_or_model, device)
     dataset = scoring_dataset(shard_path, split, datasets)
+    require_ground_truth(shard_path, dataset.keys[:max_samples], split, datasets)
     return evaluate_dataset(model, dataset, device=device, max_disp=max_disp,
                             max_samples=max_samples, progress=progress, protocol=protocol,
                             workers=workers)
@@ -194,12 +221,13 @@ def edge_predictions(checkpoint_or_model: str | Path | nn.Module, shard_path: st
                      keys: list[str], device: str | torch.device = "auto",
                      progress: bool = True) -> Iterator[tuple[str, np.ndarray]]:
     """(key, edge probability float32 H x W) of the edge head for the shard samples ``keys``
-    (full frames, padded to the network's multiple and cropped back), in the order given."""
+    (full frames, padded to the network's multiple and cropped back), in the order given.
+
+    The checkpoint, its edge head and the keys are checked here, at the call, so a bad one fails
+    before a caller starts a progress bar over the maps.
+    """
     device = resolve_device(device)
-    if isinstance(checkpoint_or_model, nn.Module):
-        model = checkpoint_or_model.to(device)
-    else:
-        model = model_from_checkpoint(checkpoint_or_model, device)
+    model = _model_on(checkpoint_or_model, device)
     if not has_edge_head(model):
         name = getattr(getattr(model, "variant", None), "name", type(model).__name__)
         raise ValueError(f"{checkpoint_or_model}: variant {name} has no edge head "
@@ -212,6 +240,12 @@ def edge_predictions(checkpoint_or_model: str | Path | nn.Module, shard_path: st
     multiple = int(getattr(model, "size_multiple", 16))
     loader = DataLoader(Subset(dataset, [index[key] for key in keys]), batch_size=1, shuffle=False,
                         collate_fn=default_collate_fn(multiple))
+    return _edge_maps(model, loader, device, progress)
+
+
+def _edge_maps(model: nn.Module, loader: DataLoader, device: torch.device,
+               progress: bool) -> Iterator[tuple[str, np.ndarray]]:
+    """The maps of :func:`edge_predictions`, one batch of one image at a time."""
     was_training = model.training
     model.eval()
     try:

@@ -15,7 +15,7 @@ import click
 
 from converters.base import SampleError
 from converters.formats.errors import FormatError
-from dedge_data import __version__
+from dedge_data import __version__, stops
 from dedge_data.shards.storage import (
     parse_size, parse_storage_options, set_default_cache, set_default_storage_options,
 )
@@ -73,6 +73,9 @@ PROJECT_PACKAGES = ("converters", "dedge_data", "labelgen", "training")
 # catch the ones they expect; the group's net catches all of them, so none ever reaches a user
 # as a traceback.
 USER_ERRORS = (SampleError, FormatError, ManifestError, FolderLockedError)
+# how to install a missing top-level module, as `dedge demo` says it for torch
+INSTALL_HINTS = {"torch": "pip install torch, then pip install -e '.[train]'",
+                 "yaml": "pip install -e '.[train]'"}
 
 
 def one_line(err: BaseException) -> str:
@@ -87,13 +90,19 @@ class LazyGroup(click.Group):
 
     def invoke(self, ctx: click.Context) -> object:
         try:
-            return super().invoke(ctx)
+            with stops.handling():
+                return super().invoke(ctx)
+        except stops.Stopped as stop:  # SIGINT / SIGTERM: what is complete, exit 130 / 143
+            click.echo(str(stop), err=True)
+            ctx.exit(stop.exit_code)
         except OSError as err:
             if err.errno not in ENVIRONMENT_ERRNOS:
                 raise
             raise click.ClickException(one_line(err)) from err
         except USER_ERRORS as err:
             raise click.ClickException(one_line(err)) from err
+        except ModuleNotFoundError as err:  # the model commands import torch when they run
+            raise missing_dependency(ctx.invoked_subcommand, err) from err
 
     def list_commands(self, ctx: click.Context) -> list[str]:
         return list(COMMANDS)
@@ -105,10 +114,7 @@ class LazyGroup(click.Group):
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as err:
-            if err.name and err.name.split(".")[0] in PROJECT_PACKAGES:
-                raise  # a bug, not a missing dependency
-            raise click.ClickException(f"`dedge {cmd_name}` needs {err.name}, which is not installed "
-                                       f"(pip install 'dedge-data[train]' for the trainer)") from err
+            raise missing_dependency(cmd_name, err) from err
         return getattr(module, attr)
 
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
@@ -117,6 +123,16 @@ class LazyGroup(click.Group):
         rows = [(name, _shorten(summary, limit)) for name, (_, summary) in COMMANDS.items()]
         with formatter.section("Commands"):
             formatter.write_dl(rows)
+
+
+def missing_dependency(command: str | None, err: ModuleNotFoundError) -> click.ClickException:
+    """The one line for a command whose dependency is not installed (torch for the model
+    commands, which import it only when they run); a missing project module is a bug, re-raised."""
+    top = (err.name or "").split(".")[0]
+    if not top or top in PROJECT_PACKAGES:
+        raise err
+    hint = INSTALL_HINTS.get(top, "install it (setup.cfg's extras list what each command needs)")
+    return click.ClickException(f"`dedge {command}` needs {top}, which is not installed: {hint}")
 
 
 def _shorten(text: str, limit: int) -> str:

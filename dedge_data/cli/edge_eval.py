@@ -14,6 +14,7 @@ from pathlib import Path
 import click
 
 from converters.formats.image import write_image
+from dedge_data.params import FiniteFloatRange
 from dedge_data.qa.edge_eval import (MAX_LISTED, PREDICTION_SUFFIXES, EdgeEvalResult, References, draw_pr_curve,
                                      evaluate_pairs, is_shard_set, prediction_pairs, score_predictions)
 from labelgen.bsds import DEFAULT_MAX_DIST, DEFAULT_THRESHOLDS
@@ -54,8 +55,8 @@ def format_result(result: EdgeEvalResult) -> list[str]:
 @click.command("edge-eval")
 @click.argument("pred", type=EXISTING)
 @click.argument("gt", type=EXISTING)
-@click.option("--max-dist", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_MAX_DIST,
-              show_default=True, help="Match distance as a fraction of the image diagonal "
+@click.option("--max-dist", type=FiniteFloatRange(min=0, min_open=True), default=DEFAULT_MAX_DIST,
+              show_default=True, help="Match distance as a fraction of the image diagonal, a finite number > 0 "
                                       "(BSDS 0.0075; SEAL on Cityscapes 0.0035; SBD, DFF 0.02).")
 @click.option("--thin-gt", is_flag=True,
               help="Thin the reference edges to one pixel first (BSDS 'thin' ground truth; for 2r-wide label bands).")
