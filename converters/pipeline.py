@@ -18,11 +18,13 @@ Steps (the dataset module only provides ``enumerate`` and ``decode``):
    however many workers ran and however often the run was interrupted.
 
 An output folder named by an fsspec URL (``s3://bucket/shards``) is written through a local
-scratch folder (``ConvertOptions.scratch``, else a temporary one): each shard is written there,
-checked against its record, uploaded (the shard, then its sidecar) and removed; the manifest is
-uploaded last, so a reader never sees a manifest naming a missing shard. A resume lists the
-remote folder and keeps each shard whose sidecar fits the plan and whose object has the
-recorded size (``dedge verify URL`` checks the sha256 values).
+scratch folder, one per URL (``storage.scratch_folder``: under ``ConvertOptions.scratch``, else
+``$XDG_CACHE_HOME/dedge/scratch``), kept while the run is unfinished and removed when it ends:
+each shard is written there, checked against its record, uploaded (the shard, then its sidecar)
+and removed; the manifest is uploaded last, so a reader never sees a manifest naming a missing
+shard. A resume lists the remote folder and keeps each shard whose sidecar fits the plan and
+whose object holds what the sidecar records: the sha256 the scratch folder's ledger recorded
+at upload, else the object's own sha256, read once (never the size alone).
 """
 
 from __future__ import annotations
@@ -32,11 +34,12 @@ import concurrent.futures
 import dataclasses
 import errno
 import functools
+import glob
 import logging
 import multiprocessing
 import os
 import queue
-import tempfile
+import shutil
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import ExitStack
@@ -49,16 +52,19 @@ from tqdm import tqdm
 from converters import formats, handoff, registry
 from converters.base import DatasetConverter, RawSample, SampleError, SampleRef
 from converters.edges import edge_map
-from dedge_data import schema
+from dedge_data import schema, stops
+from dedge_data.catalog import DISPARITY_NONE
 from dedge_data.files import TEMP_SUFFIX
 from dedge_data.shards import ShardWriter, storage
 from dedge_data.shards.layout import resolve_compression
-from dedge_data.shards.lock import FolderLock, FolderLockedError, die_with_parent
+from dedge_data.shards.lock import LOCK_NAME, FolderLock, FolderLockedError, die_with_parent
+from dedge_data.shards.merge import partition_record
 from dedge_data.shards.manifest import (
     MANIFEST_NAME,
     PARTIAL_SUFFIX,
     Manifest,
     ManifestError,
+    SampleWarning,
     ShardRecord,
     SkippedSample,
     read_json,
@@ -89,6 +95,9 @@ OPTION_BEFORE_IT_EXISTED = {"chunk_checksums": False}
 TEMPORARY_PATTERNS = (f"*{PARTIAL_SUFFIX}", f"*{TEMP_SUFFIX}")
 DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
 SHARD_SUFFIX = ".h5"
+# A run into a URL keeps, in its scratch folder, the sidecar of each shard it uploaded: the
+# sha256 it checked before the upload, so a resume trusts the object without reading it.
+UPLOADED_LEDGER = "uploaded"
 PROGRESS_POLL_S = 0.2  # how often the main process moves the bar while workers convert
 # Samples prepared ahead of the writer per worker, when workers share one shard: enough that none
 # waits while the writer is busy, few enough to bound memory (an encoded SceneFlow sample is a few
@@ -163,6 +172,7 @@ class ConversionReport:
     shards: int
     resumed: int  # shards found complete and kept
     skipped: list[SkippedSample] = field(default_factory=list)
+    warnings: list[SampleWarning] = field(default_factory=list)  # of samples in the manifest
 
 
 def plan_shards(
@@ -211,20 +221,35 @@ def convert_sample(dataset: str, converter: DatasetConverter, ref: SampleRef, ed
 
 
 def _add(writer: ShardWriter, ref: SampleRef, raw: RawSample) -> None:
-    """Write one sample; a schema problem (non-finite disparity, ...) names the source file."""
+    """Write one sample and its warnings; a schema problem (non-finite disparity, ...) names
+    the source file."""
     try:
         writer.add(ref.key, raw.arrays, raw.attrs)
     except schema.SchemaError as err:
         raise _schema_failure(ref, raw, err) from err
+    for warning in sample_warnings(ref, raw):
+        writer.warn(warning)
 
 
 def encode_sample(encoder: SampleEncoder, ref: SampleRef, raw: RawSample, file: str | os.PathLike[str]) -> EncodedSample:
     """Check and compress a converted sample into ``file`` for its shard's writer (in a pool
-    worker); a schema problem names the source file, as in :func:`_add`."""
+    worker), its warnings with it; a schema problem names the source file, as in :func:`_add`."""
     try:
-        return encoder.encode(ref.key, raw.arrays, raw.attrs, file)
+        encoded = encoder.encode(ref.key, raw.arrays, raw.attrs, file)
     except schema.SchemaError as err:
         raise _schema_failure(ref, raw, err) from err
+    return dataclasses.replace(encoded, warnings=tuple(sample_warnings(ref, raw)))
+
+
+def sample_warnings(ref: SampleRef, raw: RawSample) -> list[SampleWarning]:
+    """The warnings of a sample that passed the schema check (``schema.sample_warnings``).
+
+    A split published without ground truth (``disparity_source`` none: KITTI, Middlebury and
+    ETH3D test scenes) is expected to have no valid pixel, so that is no warning there.
+    """
+    ground_truth = raw.attrs.get("disparity_source") != DISPARITY_NONE
+    return [SampleWarning(key=ref.key, kind=kind, detail=detail)
+            for kind, detail in schema.sample_warnings(raw.arrays, ground_truth=ground_truth)]
 
 
 def _schema_failure(ref: SampleRef, raw: RawSample, err: schema.SchemaError) -> SampleError:
@@ -274,6 +299,8 @@ def write_shard(task: ShardTask, out_dir: str, on_sample: Callable[[], None] | N
                     _add(writer, ref, sample)
                 else:
                     writer.add_encoded(*sample)
+                    for warning in sample[0].warnings:
+                        writer.warn(warning)
             except SampleError as err:
                 if task.on_error == "fail":
                     raise
@@ -324,26 +351,45 @@ def complete_record(task: ShardTask, out_dir: Path) -> ShardRecord | None:
     return record
 
 
-def remote_record(task: ShardTask, remote: storage.RemoteFolder,
-                  listing: Mapping[str, int]) -> ShardRecord | None:
-    """The record of ``task``'s shard if an earlier run uploaded it (and then its sidecar) and
-    the object has the recorded size; else None. Objects appear whole, so no hash is needed to
-    know that the upload finished; ``dedge verify URL`` checks the content."""
+def remote_record(task: ShardTask, remote: storage.RemoteFolder, listing: Mapping[str, int],
+                  scratch: Path) -> ShardRecord | None:
+    """The record of ``task``'s shard if an earlier run uploaded it whole: its sidecar (which
+    goes up after the object and is removed before the object is replaced) fits the plan, and
+    the object holds what the sidecar records (``_uploaded_content``); else None."""
     side = sidecar_path(task.file).as_posix()
     if task.file not in listing or side not in listing:
         return None
     try:
-        record = ShardRecord.from_dict(remote.read_json(side, "sidecar record"), remote.child(side))
+        record = remote.sidecar(task.file)
     except ManifestError as err:
         logger.warning("uploading %s again: %s", task.file, err)
         return None
-    reason = _unfit(task, record)
-    if reason is None and listing[task.file] != record.bytes:
-        reason = f"the object holds {listing[task.file]} bytes, its record {record.bytes}"
+    reason = _unfit(task, record) or _uploaded_content(record, remote, listing, scratch)
     if reason is not None:
         logger.warning("uploading %s again: %s", task.file, reason)
         return None
     return record
+
+
+def _uploaded_content(record: ShardRecord, remote: storage.RemoteFolder,
+                      listing: Mapping[str, int], scratch: Path) -> str | None:
+    """Why the object of ``record`` may not hold what its sidecar records (None: it does).
+
+    Decided by content, never by size alone: the sha256 beside the object must be the one this
+    scratch folder's ledger recorded when it checked the shard and uploaded it; without that
+    entry (the scratch folder of a finished or another machine's run) the object is read once
+    and hashed, as a local resume hashes each shard again."""
+    if listing[record.file] != record.bytes:
+        return f"the object holds {listing[record.file]} bytes, its record {record.bytes}"
+    try:
+        known = ShardRecord.load_sidecar(scratch / UPLOADED_LEDGER / record.file)
+    except ManifestError:
+        known = None
+    if known is not None and (known.sha256, known.bytes) == (record.sha256, record.bytes):
+        return None
+    if remote.sha256(record.file) != record.sha256:
+        return "the object's sha256 is not the one its sidecar records"
+    return None
 
 
 def _check_run_options(out_dir: Path, run_options: dict[str, Any]) -> None:
@@ -447,8 +493,91 @@ def find_aliases(refs: Sequence[SampleRef]) -> tuple[list[SampleRef], list[Skipp
     return distinct, [aliases[ref.key] for ref in refs if ref.key in aliases]
 
 
+def printable(text: str) -> str:
+    """``text`` with the bytes of a non-UTF-8 file name (which Python holds as surrogate
+    escapes) written as ``\\xff``: valid UTF-8 for a message, a manifest or an HDF5 name."""
+    try:
+        return os.fsencode(text).decode("utf-8", "backslashreplace")
+    except UnicodeEncodeError:  # a surrogate no file name decodes to
+        return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
+def _is_utf8(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
+def _non_utf8_name(ref: SampleRef) -> str:
+    """The path, up to the first name that is not UTF-8, of the first source file holding
+    one (the folder a sample key was made of); else the sample's root."""
+    for source in ref.sources.values():
+        parts = Path(ref.root, source).parts
+        for depth, part in enumerate(parts):
+            if not _is_utf8(part):
+                return printable(str(Path(*parts[:depth + 1])))
+    return printable(ref.root)
+
+
+def find_non_utf8_keys(refs: Sequence[SampleRef]) -> tuple[list[SampleRef], list[SkippedSample]]:
+    """Split ``refs`` into samples with UTF-8 keys and samples whose key is not UTF-8 text.
+
+    A key is made of folder and file names, and a name in bytes that are not UTF-8
+    (``bam\\xffboo_2``) cannot be an HDF5 group name or manifest text; caught here, for every
+    converter, before anything is written, with the name at fault.
+    """
+    kept: list[SampleRef] = []
+    refused: list[SkippedSample] = []
+    for ref in refs:
+        if _is_utf8(ref.key):
+            kept.append(ref)
+            continue
+        key = printable(ref.key)
+        refused.append(SkippedSample(key=key, reason=(
+            f"{key}: {_non_utf8_name(ref)}: the name is not UTF-8 text, so it cannot be part of "
+            "a sample key; rename it")))
+    return kept, refused
+
+
+def _manifest_command(command: dict[str, Any] | None, run_options: dict[str, Any]) -> dict[str, Any]:
+    """The manifest's ``command``: the command line, the resolved run options and this part's
+    place in its run (``dedge merge`` checks it: no part missing, none from another run)."""
+    return dict(command or {}, resolved=run_options, partition=partition_record(run_options))
+
+
 def _disk_full(err: OSError) -> bool:
     return err.errno in DISK_FULL_ERRNOS or "No space left on device" in str(err)
+
+
+def _listed_samples(dataset: str, converter: DatasetConverter, root: Path, split: str,
+                    dataset_options: dict[str, Any], options: ConvertOptions
+                    ) -> tuple[list[SampleRef], list[SkippedSample]]:
+    """The samples to plan (the converter's listing, ``--limit`` applied) and those left out
+    before planning: keys that are not UTF-8, then symlinked aliases. A ConversionError for
+    either with ``on_error="fail"``; the left-out ones are recorded by part 0 only, so the parts
+    of a partitioned run still merge."""
+    refs = converter.enumerate(root, split, **dataset_options)
+    if options.limit is not None:
+        refs = refs[: options.limit]
+    if not refs:
+        raise ConversionError(f"{root}: no {dataset} samples found for split {split!r}")
+    refs, unnamed = find_non_utf8_keys(refs)
+    if unnamed and options.on_error == "fail":
+        raise ConversionError(f"{_first_of(unnamed)}, or pass --on-error skip to leave such "
+                              "samples out")
+    refs, aliases = find_aliases(refs)
+    if aliases and options.on_error == "fail" and options.shard_index == 0:
+        raise ConversionError(f"{_first_of(aliases)}; remove the link, or pass --on-error skip "
+                              "to convert each file once")
+    return refs, (unnamed + aliases if options.shard_index == 0 else [])
+
+
+def _first_of(left_out: Sequence[SkippedSample]) -> str:
+    """The first reason, and how many more there are."""
+    more = f" (and {len(left_out) - 1} more)" if len(left_out) > 1 else ""
+    return f"{left_out[0].reason}{more}"
 
 
 def run_conversion(
@@ -487,18 +616,7 @@ def run_conversion(
     remote = (storage.RemoteFolder(str(out), options.storage_options) if storage.is_url(out)
               else None)
     out_dir = Path(out)
-    refs = converter.enumerate(root, split, **dataset_options)
-    if options.limit is not None:
-        refs = refs[: options.limit]
-    if not refs:
-        raise ConversionError(f"{root}: no {dataset} samples found for split {split!r}")
-    refs, aliases = find_aliases(refs)
-    if options.shard_index != 0:
-        aliases = []  # recorded by part 0 only, so the parts of a partitioned run still merge
-    if aliases and options.on_error == "fail":
-        more = f" (and {len(aliases) - 1} more)" if len(aliases) > 1 else ""
-        raise ConversionError(f"{aliases[0].reason}{more}; remove the link, or pass "
-                              "--on-error skip to convert each file once")
+    refs, aliases = _listed_samples(dataset, converter, root, split, dataset_options, options)
     compression = resolve_compression(options.compression)
     label = converter.run_label(split, **dataset_options)
     tasks = select_part(plan_shards(dataset, label, refs, options, compression),
@@ -544,16 +662,18 @@ def _convert_locked(out_dir: Path, label: str, tasks: Sequence[ShardTask], optio
     with tqdm(total=total, unit="sample", desc=f"convert {label}", disable=not options.progress,
               dynamic_ncols=True) as bar:
         bar.update(sum(len(task.refs) for task in tasks if task.number in records))
-        for task, record in _run_tasks(todo, out_dir, options, bar):
-            records[task.number] = record
+        with stops.completion(lambda: _shards_complete(records, tasks, out_dir)):
+            for task, record in _run_tasks(todo, out_dir, options, bar):
+                records[task.number] = record
 
     ordered = [records[task.number] for task in tasks]
     manifest = Manifest.from_records(
-        ordered, command=dict(command or {}, resolved=run_options),
+        ordered, command=_manifest_command(command, run_options),
         compression=run_options["compression"], skipped=aliases)
     path = manifest.save(out_dir / MANIFEST_NAME)
     return ConversionReport(manifest=path, samples=len(manifest.samples), shards=len(ordered),
-                            resumed=resumed, skipped=list(manifest.skipped))
+                            resumed=resumed, skipped=list(manifest.skipped),
+                            warnings=list(manifest.warnings))
 
 
 def _convert_to_remote(remote: storage.RemoteFolder, label: str, tasks: Sequence[ShardTask],
@@ -561,17 +681,17 @@ def _convert_to_remote(remote: storage.RemoteFolder, label: str, tasks: Sequence
                        command: dict[str, Any] | None,
                        aliases: Sequence[SkippedSample]) -> ConversionReport:
     """A run into a folder in object storage, through a local scratch folder (module docstring)."""
+    scratch = storage.scratch_folder(remote.url, options.scratch)
     with ExitStack() as stack:
-        scratch = (Path(options.scratch) if options.scratch else
-                   Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="dedge-scratch-"))))
         stack.enter_context(FolderLock(scratch, "convert"))
+        stack.callback(_drop_idle_scratch, scratch)   # under the lock, whatever ends the run
         remove_temporaries(scratch)
-        _check_run_options(scratch, run_options)
         listing = remote.listing()
         _check_remote_run_options(remote, run_options, listing)
+        _prepare_scratch(scratch, run_options)
         records: dict[int, ShardRecord] = {}
         for task in tasks:
-            record = remote_record(task, remote, listing)
+            record = remote_record(task, remote, listing, scratch)
             if record is not None:
                 records[task.number] = record
         resumed = len(records)
@@ -588,31 +708,79 @@ def _convert_to_remote(remote: storage.RemoteFolder, label: str, tasks: Sequence
                 _upload_shard(remote, scratch, task, record)
                 records[task.number] = record
                 bar.update(len(task.refs))
-            for task, record in _run_tasks(todo, scratch, options, bar):
-                _upload_shard(remote, scratch, task, record)
-                records[task.number] = record
+            with stops.completion(lambda: _shards_complete(records, tasks, remote.url)):
+                for task, record in _run_tasks(todo, scratch, options, bar):
+                    _upload_shard(remote, scratch, task, record)
+                    records[task.number] = record
         manifest = Manifest.from_records(
             [records[task.number] for task in tasks],
-            command=dict(command or {}, resolved=run_options),
+            command=_manifest_command(command, run_options),
             compression=run_options["compression"], skipped=aliases)
         remote.upload(manifest.save(scratch / MANIFEST_NAME), MANIFEST_NAME)
+        shutil.rmtree(scratch)   # finished: nothing in it is needed again (the lock goes after)
         return ConversionReport(manifest=remote.child(MANIFEST_NAME),
                                 samples=len(manifest.samples), shards=len(tasks),
-                                resumed=resumed, skipped=list(manifest.skipped))
+                                resumed=resumed, skipped=list(manifest.skipped),
+                                warnings=list(manifest.warnings))
 
 
 def _upload_shard(remote: storage.RemoteFolder, scratch: Path, task: ShardTask,
                   record: ShardRecord) -> None:
     """Check a finished shard against its record, upload it and then its sidecar (whose
-    presence tells a resume that the shard is complete), and remove both from ``scratch``."""
+    presence tells a resume that the shard is complete; an older sidecar is removed first, so
+    none ever stands beside an object it does not describe), remove the shard from
+    ``scratch`` and keep its sidecar in the ledger of uploads (``_uploaded_content``)."""
     path = scratch / task.file
     if not record.matches_file(path):
         raise ConversionError(f"{path}: does not match its record (size {record.bytes}, sha256 "
                               f"{record.sha256[:12]}...) after it was written; rerun to rewrite it")
+    side = sidecar_path(task.file).as_posix()
+    remote.discard(side)
     remote.upload(path, task.file)
-    remote.upload(sidecar_path(path), sidecar_path(task.file).as_posix())
+    remote.upload(sidecar_path(path), side)
+    ledger = scratch / UPLOADED_LEDGER / side
+    ledger.parent.mkdir(parents=True, exist_ok=True)
+    os.replace(sidecar_path(path), ledger)
     path.unlink()
-    sidecar_path(path).unlink()
+
+
+def _drop_idle_scratch(scratch: Path) -> None:
+    """Remove a scratch folder that holds nothing a resume could use (no finished shard, no
+    upload in the ledger): a run that failed before writing one leaves no folder behind."""
+    if scratch.is_dir() and not any(scratch.glob(f"*{SHARD_SUFFIX}")) \
+            and not any((scratch / UPLOADED_LEDGER).glob("*")):
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _prepare_scratch(scratch: Path, run_options: dict[str, Any]) -> None:
+    """Record our run options in the scratch folder, emptying it first if it holds a killed
+    run's work for other options: the remote folder's run options (checked before) decide
+    whether this run may go on; the scratch folder only caches work for it."""
+    try:
+        _check_run_options(scratch, run_options)
+    except ConversionError as err:
+        logger.warning("emptying the scratch folder: %s", err)
+        for path in scratch.iterdir():
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            elif path.name != LOCK_NAME:
+                path.unlink()
+        _check_run_options(scratch, run_options)
+
+
+def _shards_complete(records: Mapping[int, ShardRecord], tasks: Sequence[ShardTask],
+                     where: Path | str) -> str:
+    """What a stopped run leaves finished, for its one line (stops.completion)."""
+    return f"{len(records)} of {len(tasks)} shards complete in {where}"
+
+
+def _sample_written_here(bar: tqdm) -> Callable[[], None]:
+    """What follows each sample this process writes: the bar moves, and a stop asked for
+    meanwhile is raised there, between two samples, where stopping is safe."""
+    def written() -> None:
+        bar.update(1)
+        stops.check()
+    return written
 
 
 def _run_tasks(
@@ -626,7 +794,7 @@ def _run_tasks(
             yield from _run_on_dask(tasks, out_dir, options.dask, bar)
         elif options.workers == 1:
             for task in tasks:
-                yield task, write_shard(task, str(out_dir), on_sample=lambda: bar.update(1))
+                yield task, write_shard(task, str(out_dir), on_sample=_sample_written_here(bar))
         elif len(tasks) >= options.workers:
             yield from _run_in_pool(tasks, out_dir, options.workers, bar)
         else:
@@ -639,10 +807,34 @@ _worker_ticks: Any = None  # in a pool worker: the queue its finished samples ar
 
 
 def _init_pool_worker(ticks: Any, parent: int) -> None:
-    """Pool initializer: die with the converting process, and keep the progress queue."""
+    """Pool initializer: die with the converting process, leave SIGINT to it (stops.as_worker),
+    and keep the progress queue (None where the worker reports no samples)."""
     global _worker_ticks
     die_with_parent(parent)
+    stops.as_worker()
     _worker_ticks = ticks
+
+
+def _stop_workers(pool: concurrent.futures.ProcessPoolExecutor) -> None:
+    """End the pool's workers now and wait for them: a stop must not wait for the shards or
+    samples they are on (they die at once on SIGTERM); the caller removes what they left."""
+    terminate = getattr(pool, "terminate_workers", None)   # Python 3.14
+    if terminate is not None:
+        terminate()
+    else:
+        for process in list((pool._processes or {}).values()):  # no public way before 3.14
+            process.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _remove_unfinished(out_dir: Path, tasks: Sequence[ShardTask]) -> None:
+    """After a stop killed the workers: the partial shards and temporary sidecars they were
+    writing (this run holds the folder's lock, so no other run owns them)."""
+    for task in tasks:
+        path = out_dir / task.file
+        path.with_name(path.name + PARTIAL_SUFFIX).unlink(missing_ok=True)
+        for temporary in path.parent.glob(f"{glob.escape(path.name)}*{TEMP_SUFFIX}"):
+            temporary.unlink(missing_ok=True)
 
 
 def _write_shard_in_pool(task: ShardTask, out_dir: str) -> ShardRecord:
@@ -671,11 +863,15 @@ def _run_in_pool(
                 done, pending = concurrent.futures.wait(
                     pending, timeout=PROGRESS_POLL_S, return_when=concurrent.futures.FIRST_COMPLETED)
                 _drain(ticks, bar)
+                stops.check()
                 for future in sorted(done, key=lambda f: futures[f].number):
                     yield futures[future], future.result()
-        except BaseException:
+        except BaseException as err:
             for future in futures:
                 future.cancel()
+            if isinstance(err, (stops.Stopped, KeyboardInterrupt)):
+                _stop_workers(pool)
+                _remove_unfinished(out_dir, tasks)
             raise
 
 
@@ -744,6 +940,7 @@ class _SampleFeed:
 
     def prepared(self, ref: SampleRef) -> Prepared:
         while True:
+            stops.check()  # between two samples: a stop never waits for the whole shard
             held = self._held.pop(ref.key, None)
             if held is not None:
                 if isinstance(held, SampleError):
@@ -792,16 +989,19 @@ def _run_samples_in_pool(
     context = multiprocessing.get_context()
     pool_workers = workers - 1
     with concurrent.futures.ProcessPoolExecutor(
-            max_workers=pool_workers, mp_context=context, initializer=die_with_parent,
-            initargs=(os.getpid(),)) as pool:
+            max_workers=pool_workers, mp_context=context, initializer=_init_pool_worker,
+            initargs=(None, os.getpid())) as pool:
         feed = _SampleFeed(pool, tasks, depth=SAMPLES_AHEAD_PER_WORKER * pool_workers)
         try:
             for task in tasks:
-                yield task, write_shard(task, str(out_dir), on_sample=lambda: bar.update(1),
+                yield task, write_shard(task, str(out_dir), on_sample=_sample_written_here(bar),
                                         prepared=feed.prepared)
-        except BaseException:
+        except BaseException as err:
+            if isinstance(err, (stops.Stopped, KeyboardInterrupt)):
+                _stop_workers(pool)  # killed mid-sample: handoff.sweep_own removes their files
             pool.shutdown(wait=True, cancel_futures=True)
             feed.close()  # after the shutdown: every sample still in flight has ended
+            handoff.sweep_own()
             raise
 
 
@@ -841,6 +1041,7 @@ def _run_on_dask(
 
 __all__ = [
     "ConversionError", "ConversionReport", "ConvertOptions", "ShardTask", "DEFAULT_SHARD_SIZE",
-    "ON_ERROR_CHOICES", "complete_record", "convert_sample", "find_aliases", "plan_shards",
-    "remove_temporaries", "run_conversion", "select_part", "write_shard",
+    "ON_ERROR_CHOICES", "complete_record", "convert_sample", "find_aliases", "find_non_utf8_keys",
+    "plan_shards", "remove_temporaries", "run_conversion", "sample_warnings", "select_part",
+    "write_shard",
 ]

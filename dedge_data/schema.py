@@ -66,6 +66,17 @@ OPTIONAL_FIELDS: tuple[str, ...] = tuple(f.name for f in FIELDS if not f.require
 
 # disparity field -> the mask saying where it is valid
 DISPARITY_MASKS: dict[str, str] = {"disp": "valid", "disp_right": "valid_right"}
+# mask -> the mask it implies: a pixel may be 1 in the first only where it is 1 in the second
+# (KITTI's disp_noc is the non-occluded part of disp_occ; a noc pixel without a disparity would
+# be scored against a disparity of 0)
+IMPLIED_MASKS: dict[str, str] = {"noc_valid": "valid"}
+
+# The kinds of sample warning: converted (the data may well be real), but worth a look; recorded
+# in the manifest, counted by ``dedge convert`` and ``dedge info`` (docs/format.md, "warnings").
+WARN_NO_GROUND_TRUTH = "no-valid-ground-truth"    # valid is 0 everywhere, though GT was expected
+WARN_GREY_LEFT = "grey-left-view"                 # R == G == B everywhere: every dataset is colour
+WARN_BEYOND_WIDTH = "disparity-beyond-width"      # a valid disparity >= the frame width
+WARNING_KINDS: tuple[str, ...] = (WARN_NO_GROUND_TRUTH, WARN_GREY_LEFT, WARN_BEYOND_WIDTH)
 
 
 class SchemaError(ValueError):
@@ -209,7 +220,26 @@ def value_problems(arrays: Mapping[str, np.ndarray]) -> list[str]:
         mask = arrays.get(mask_name)
         if not _disparity_sound(disp, mask):
             problems.extend(_disparity_problems(disp_name, disp, mask_name, mask))
+    for mask_name, implied_name in IMPLIED_MASKS.items():
+        if mask_name in arrays and implied_name in arrays:
+            problems.extend(_implication_problems(mask_name, arrays[mask_name], implied_name,
+                                                  arrays[implied_name]))
     return problems
+
+
+def _implication_problems(name: str, mask: np.ndarray, implied_name: str,
+                          implied: np.ndarray) -> list[str]:
+    """The problem line of a mask set where the mask it implies is 0 (empty when it is not)."""
+    if np.shape(mask) != np.shape(implied):
+        return []  # a structure problem, reported there
+    if not np.greater(mask, implied).any():  # 0/1 masks: one comparison finds 1 over 0
+        return []  # (values other than 0/1 are a problem of their own, reported above)
+    outside = (np.asarray(mask) != 0) & (np.asarray(implied) == 0)
+    if not outside.any():
+        return []
+    row, col = np.argwhere(outside)[0]
+    return [f"{name}: {int(outside.sum())} pixel(s) set where {implied_name} is 0 (first at "
+            f"x={int(col)}, y={int(row)}); {name} must imply {implied_name}"]
 
 
 def problems(arrays: Mapping[str, np.ndarray]) -> list[str]:
@@ -226,6 +256,48 @@ def validate(arrays: Mapping[str, np.ndarray], where: str = "") -> tuple[int, in
     if found:
         raise SchemaError(where, found)
     return frame_shape(arrays)
+
+
+def sample_warnings(arrays: Mapping[str, np.ndarray], *, ground_truth: bool = True
+                    ) -> list[tuple[str, str]]:
+    """``(kind, detail)`` of each WARNING_KINDS a sound sample shows (call after ``validate``).
+
+    Nothing here is refused, since real frames do this (a night frame without LiDAR returns, a
+    disparity of a near object beyond a small crop), but such a frame teaches a network nothing,
+    or something wrong, so it is recorded. ``ground_truth=False`` (a test split published without
+    disparity) expects no valid pixel. Cheap for the common sample: a maximum per disparity map
+    and one image row decide it.
+    """
+    found: list[tuple[str, str]] = []
+    height, width = frame_shape(arrays)
+    if ground_truth and not np.asarray(arrays["valid"]).any():
+        found.append((WARN_NO_GROUND_TRUTH,
+                      f"valid is 0 at every pixel of the {width}x{height} frame"))
+    if _is_grey(np.asarray(arrays["left"])):
+        found.append((WARN_GREY_LEFT, "left: R == G == B at every pixel (a grey image)"))
+    beyond = [f"{name}: {int(np.count_nonzero(disp >= width))} value(s) >= the frame width "
+              f"{width} px (max {float(disp.max()):g})"
+              for name, disp in _disparities(arrays) if float(disp.max()) >= width]
+    if beyond:  # invalid pixels hold 0, so no mask is needed
+        found.append((WARN_BEYOND_WIDTH, "; ".join(beyond)))
+    return found
+
+
+def _disparities(arrays: Mapping[str, np.ndarray]) -> list[tuple[str, np.ndarray]]:
+    """The sample's non-empty disparity maps, by field name."""
+    return [(name, np.asarray(arrays[name])) for name in DISPARITY_MASKS
+            if name in arrays and np.size(arrays[name])]
+
+
+def _is_grey(image: np.ndarray) -> bool:
+    """True when an H x W x 3 image has R == G == B at every pixel; a colour image is nearly
+    always told apart by its first row, so the whole frame is compared only for a grey row."""
+    return _channels_equal(image[:1]) and _channels_equal(image)
+
+
+def _channels_equal(image: np.ndarray) -> bool:
+    red = image[..., 0]
+    return bool(np.array_equal(red, image[..., 1]) and np.array_equal(red, image[..., 2]))
 
 
 def to_disk(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:

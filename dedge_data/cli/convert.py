@@ -15,6 +15,7 @@ from converters.base import DatasetConverter, SampleError
 from dedge_data import catalog
 from converters.pipeline import DEFAULT_SHARD_SIZE, ON_ERROR_CHOICES, ConversionError, ConvertOptions, run_conversion
 from dedge_data.cli.storage import OUT_LOCATION
+from dedge_data.shards.info import warnings_summary
 from dedge_data.shards.layout import COMPRESSIONS
 from labelgen.neighbourhood import MAX_RADIUS
 from labelgen.values import DEFAULT_RADIUS
@@ -50,8 +51,9 @@ def common_options(command: Callable[..., Any]) -> Callable[..., Any]:
         click.option("--dask", "dask_address", metavar="ADDRESS", default=None,
                      help="Run the shard tasks on this dask.distributed scheduler (shared file system)."),
         click.option("--scratch", type=click.Path(file_okay=False, path_type=Path), default=None,
-                     help="OUT is a URL: write the shards here first, then upload each (default: a temporary "
-                          "folder; give one to resume a killed run without rewriting its finished shards)."),
+                     help="OUT is a URL: write the shards first in this URL's own folder under DIR, then "
+                          "upload each (default DIR: $XDG_CACHE_HOME/dedge/scratch, else "
+                          "~/.cache/dedge/scratch). A rerun resumes from it; a finished run removes it."),
         click.option("--progress/--no-progress", default=True, show_default=True, help="Show a progress bar."),
     ]
     return functools.reduce(lambda cmd, option: option(cmd), reversed(options), command)
@@ -81,6 +83,9 @@ def _convert(ctx: click.Context, dataset: str, split: str, dataset_options: dict
         click.echo(f"skipped {len(report.skipped)} sample(s):", err=True)
         for skipped in report.skipped:
             click.echo(f"  {skipped.reason}", err=True)
+    if report.warnings:  # converted, but worth a look: the keys are in the manifest
+        click.echo(f"warnings: {warnings_summary(report.warnings)}; see dedge info {params['out']}",
+                   err=True)
 
 
 class ConvertGroup(click.Group):
@@ -126,4 +131,8 @@ def convert() -> None:
 
     OUT may be an fsspec URL (s3://bucket/shards): shards are written under --scratch, checked and
     uploaded one by one, the manifest last; rerunning the command resumes from what is uploaded.
+
+    Samples converted but worth a look (no valid ground truth, a grey left view, a disparity
+    beyond the frame width) are recorded as warnings in the manifest, counted at the end of the
+    run and listed by `dedge info OUT`.
     """

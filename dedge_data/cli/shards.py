@@ -12,9 +12,9 @@ import click
 from converters.export import ExportError
 from converters.export import export_edges as export
 from dedge_data.cli.storage import SHARDS
-from dedge_data.shards.info import format_table, summarize
+from dedge_data.shards.info import format_table, format_warnings, summarize
 from dedge_data.shards.manifest import ManifestError
-from dedge_data.shards.merge import MergeError
+from dedge_data.shards.merge import MergeError, missing_parts
 from dedge_data.shards.merge import merge as merge_parts
 from dedge_data.shards.verify import verify as verify_folder
 
@@ -26,21 +26,35 @@ SHARD_FOLDER = click.Path(exists=True, path_type=Path)
 @click.argument("parts", nargs=-1, required=True, type=SHARD_FOLDER)
 @click.option("--hardlink/--copy", default=False, show_default=True,
               help="Hard-link the parts' shards into OUT instead of copying them (same file "
-                   "system only; falls back to a checked copy).")
+                   "system only; falls back to a checked copy). Each shard's sha256 is checked "
+                   "either way.")
+@click.option("--allow-partial", is_flag=True, default=False,
+              help="Merge the parts given even when parts of their run are missing; OUT's "
+                   "manifest records which (command.partition). Without it a partial set is "
+                   "refused, naming the missing parts.")
 @click.option("--progress/--no-progress", default=True, show_default=True,
               help="Show a progress bar.")
-def merge(out: Path, parts: tuple[Path, ...], hardlink: bool, progress: bool) -> None:
+def merge(out: Path, parts: tuple[Path, ...], hardlink: bool, allow_partial: bool,
+          progress: bool) -> None:
     """Join the shard folders PARTS of a partitioned run (--shard-index/--num-shards) into OUT.
 
     Shards keep their names and are ordered by name, so OUT's manifest equals one unpartitioned
-    run's. Overlapping sample keys or shard names are refused.
+    run's. Refused: a part missing or given twice, parts of runs with other options (each
+    differing option is named), a shard whose sha256 does not match, overlapping sample keys
+    or shard names. Whole conversions (e.g. of two datasets) may be merged with each other.
+    OUT must be new or empty, or left by an interrupted merge of the same parts: rerunning the
+    merge keeps the shards it placed that match their sha256 and places the rest.
     """
     try:
-        manifest = merge_parts(out, list(parts), hardlink=hardlink, progress=progress)
+        manifest = merge_parts(out, list(parts), hardlink=hardlink, allow_partial=allow_partial,
+                               progress=progress)
     except (MergeError, ManifestError) as err:
         raise click.ClickException(str(err)) from err
+    partition = manifest.command.get("partition") or {}
+    partial = (f"; partial: {missing_parts(partition['missing'], partition['count'])}"
+               if partition.get("partial") else "")
     click.echo(f"{out}: merged {len(parts)} part(s): {len(manifest.samples)} samples in "
-               f"{len(manifest.shards)} shards, {len(manifest.skipped)} skipped")
+               f"{len(manifest.shards)} shards, {len(manifest.skipped)} skipped{partial}")
 
 
 @click.command()
@@ -70,12 +84,18 @@ def verify(out: Path | str, values: bool, progress: bool) -> None:
 @click.option("--progress/--no-progress", default=False, show_default=True,
               help="Show a progress bar.")
 def info(out: Path | str, edges: bool, progress: bool) -> None:
-    """Table of the datasets and splits in the shard folder OUT: samples, bytes, edge density."""
+    """Table of the datasets and splits in the shard folder OUT: samples, bytes, edge density.
+
+    Then the sample warnings, if any (no valid ground truth, a grey left view, a disparity
+    beyond the frame width): how many per kind, and the first few keys of each.
+    """
     try:
         report = summarize(out, edges=edges, progress=progress)
     except ManifestError as err:
         raise click.ClickException(str(err)) from err
     click.echo(format_table(report))
+    if report.warnings:
+        click.echo(format_warnings(report))
 
 
 # --- export-edges -------------------------------------------------------------------------------

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from dedge_data.shards import layout
+from dedge_data.shards.manifest import SampleWarning
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,7 @@ class EncodedSample:
     attrs: dict[str, str]
     settings: WriteSettings
     file: str
+    warnings: tuple[SampleWarning, ...] = ()   # found when it was checked, for the shard's record
 
     def stand_ins(self) -> dict[str, np.ndarray]:
         """Arrays of each field's shape and dtype that hold no memory (for structure checks)."""

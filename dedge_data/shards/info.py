@@ -2,22 +2,26 @@
 
 Bytes are the stored (compressed) sizes of each sample's arrays; edge density is the share of
 edge pixels among labelled (not ignored, 255) pixels, the figure an edge loss's class balance
-depends on.
+depends on. Sample warnings (``schema.WARNING_KINDS``) are counted per kind, with the first
+few keys of each, so the frames worth a look can be found without reading the manifest.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from dedge_data.schema import EDGE_EDGE, EDGE_IGNORE
+from dedge_data.schema import EDGE_EDGE, EDGE_IGNORE, WARNING_KINDS
+from dedge_data.shards.manifest import SampleWarning
 from dedge_data.shards.reader import ShardSet
 
 BYTES_PER_MIB = 1 << 20
+WARNING_KEYS_SHOWN = 3  # keys listed per warning kind by `dedge info`
 
 
 @dataclass
@@ -52,6 +56,7 @@ class InfoReport:
     groups: list[GroupSummary]
     skipped: int
     edges_counted: bool
+    warnings: list[SampleWarning] = field(default_factory=list)
 
 
 def summarize(folder: str | os.PathLike, *, edges: bool = True, progress: bool = False
@@ -78,7 +83,7 @@ def summarize(folder: str | os.PathLike, *, edges: bool = True, progress: bool =
     return InfoReport(folder=shards.root, compression=manifest.compression,
                       format_version=manifest.format_version, tool_version=manifest.tool_version,
                       groups=list(groups.values()), skipped=len(manifest.skipped),
-                      edges_counted=edges)
+                      edges_counted=edges, warnings=list(manifest.warnings))
 
 
 def _percent(value: float | None) -> str:
@@ -117,4 +122,34 @@ def format_table(report: InfoReport) -> str:
              line(header), line(["-" * w for w in widths])]
     lines += [line(row) for row in rows[:-1]]
     lines += [line(["-" * w for w in widths]), line(rows[-1])]
+    return "\n".join(lines)
+
+
+def warning_counts(warnings: Iterable[SampleWarning]) -> dict[str, int]:
+    """Warnings per kind, in the order of ``schema.WARNING_KINDS`` (kinds it does not know last)."""
+    counts: dict[str, int] = {}
+    for warning in warnings:
+        counts[warning.kind] = counts.get(warning.kind, 0) + 1
+    order = {kind: i for i, kind in enumerate(WARNING_KINDS)}
+    return dict(sorted(counts.items(), key=lambda item: (order.get(item[0], len(order)), item[0])))
+
+
+def warnings_summary(warnings: Iterable[SampleWarning]) -> str:
+    """``3 samples (no-valid-ground-truth: 2, grey-left-view: 1)``; a sample with two kinds is
+    one sample, counted under each."""
+    warnings = list(warnings)
+    samples = len({warning.key for warning in warnings})
+    kinds = ", ".join(f"{kind}: {count}" for kind, count in warning_counts(warnings).items())
+    return f"{samples} sample{'' if samples == 1 else 's'} ({kinds})"
+
+
+def format_warnings(report: InfoReport) -> str:
+    """The report's sample warnings: the summary, then the first keys of each kind ('' if none)."""
+    if not report.warnings:
+        return ""
+    lines = [f"warnings: {warnings_summary(report.warnings)}"]
+    for kind in warning_counts(report.warnings):
+        keys = [warning.key for warning in report.warnings if warning.kind == kind]
+        more = f" (and {len(keys) - WARNING_KEYS_SHOWN} more)" if len(keys) > WARNING_KEYS_SHOWN else ""
+        lines.append(f"  {kind}: {', '.join(keys[:WARNING_KEYS_SHOWN])}{more}")
     return "\n".join(lines)

@@ -242,6 +242,24 @@ class SkippedSample:
         return cls(key=data["key"], reason=data["reason"], shard=data.get("shard"))
 
 
+@dataclass(frozen=True)
+class SampleWarning:
+    """A sample converted, but with something to look at (``schema.WARNING_KINDS``: no valid
+    ground truth, a grey left view, a disparity beyond the frame width); never a refusal."""
+
+    key: str
+    kind: str
+    detail: str
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SampleWarning:
+        values = {name: data[name] for name in ("key", "kind", "detail")}
+        wrong = [name for name, value in values.items() if not isinstance(value, str)]
+        if wrong:
+            raise TypeError(f"warning {data['key']!r}: {', '.join(wrong)} must be strings")
+        return cls(**values)
+
+
 @dataclass
 class ShardRecord:
     """One finished shard: what the sidecar ``name.h5.json`` holds and the manifest lists."""
@@ -254,6 +272,7 @@ class ShardRecord:
     skipped: list[SkippedSample] = field(default_factory=list)
     compression: str = ""
     format_version: int = FORMAT_VERSION   # of the shard file (1: no chunk checksums)
+    warnings: list[SampleWarning] = field(default_factory=list)   # of samples in entries
 
     def summary(self) -> dict[str, Any]:
         """The manifest's per-shard line (without the sample list)."""
@@ -265,7 +284,8 @@ class ShardRecord:
                 "tool_version": __version__, "compression": self.compression,
                 **self.summary(),
                 "entries": [asdict(e) for e in self.entries],
-                "skipped": [asdict(s) for s in self.skipped]}
+                "skipped": [asdict(s) for s in self.skipped],
+                "warnings": [asdict(w) for w in self.warnings]}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], where: str | os.PathLike = "",
@@ -279,7 +299,8 @@ class ShardRecord:
                        bytes=int(data["bytes"]), sha256=str(data["sha256"]),
                        entries=[SampleEntry.from_dict(e) for e in data.get("entries", [])],
                        skipped=[SkippedSample.from_dict(s) for s in data.get("skipped", [])],
-                       compression=str(data.get("compression", "")), format_version=version)
+                       compression=str(data.get("compression", "")), format_version=version,
+                       warnings=[SampleWarning.from_dict(w) for w in data.get("warnings", [])])
         except ManifestError:
             raise
         except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as err:
@@ -315,6 +336,7 @@ class Manifest:
     skipped: list[SkippedSample] = field(default_factory=list)
     format_version: int = FORMAT_VERSION
     tool_version: str = __version__
+    warnings: list[SampleWarning] = field(default_factory=list)   # shard order, then sample order
 
     @classmethod
     def from_records(cls, records: Iterable[ShardRecord], *, command: dict[str, Any],
@@ -330,7 +352,8 @@ class Manifest:
         # the newest shard's version: a folder holding any checksummed shard is a version-2 one
         version = max((record.format_version for record in records), default=FORMAT_VERSION)
         manifest = cls(command=dict(command), compression=compression, shards=records,
-                       samples=samples, skipped=all_skipped, format_version=version)
+                       samples=samples, skipped=all_skipped, format_version=version,
+                       warnings=[w for record in records for w in record.warnings])
         manifest.check("<new manifest>")
         return manifest
 
@@ -340,7 +363,8 @@ class Manifest:
                 "compression": self.compression,
                 "shards": [record.summary() for record in self.shards],
                 "samples": [asdict(entry) for entry in self.samples],
-                "skipped": [asdict(s) for s in self.skipped]}
+                "skipped": [asdict(s) for s in self.skipped],
+                "warnings": [asdict(w) for w in self.warnings]}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], where: str | os.PathLike = "") -> Manifest:
@@ -351,10 +375,12 @@ class Manifest:
             shards = [ShardRecord.from_dict(s, where, version) for s in data["shards"]]
             samples = [SampleEntry.from_dict(s) for s in data["samples"]]
             skipped = [SkippedSample.from_dict(s) for s in data.get("skipped", [])]
+            # manifests written before sample warnings existed have none
+            warnings = [SampleWarning.from_dict(w) for w in data.get("warnings", [])]
             manifest = cls(command=dict(data.get("command", {})),
                            compression=str(data["compression"]), shards=shards,
                            samples=samples, skipped=skipped, format_version=version,
-                           tool_version=str(data.get("tool_version", "")))
+                           tool_version=str(data.get("tool_version", "")), warnings=warnings)
         except ManifestError:
             raise
         except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as err:
@@ -364,9 +390,11 @@ class Manifest:
         for entry in manifest.samples:
             by_shard.setdefault(entry.shard, []).append(entry)
         manifest.check(where)
+        shard_of = {entry.key: entry.shard for entry in manifest.samples}
         for record in manifest.shards:
             record.entries = by_shard[record.file]
             record.skipped = [s for s in manifest.skipped if s.shard == record.file]
+            record.warnings = [w for w in manifest.warnings if shard_of[w.key] == record.file]
             record.compression = manifest.compression
         return manifest
 
@@ -388,6 +416,10 @@ class Manifest:
                 raise ManifestError(where, f"sample {entry.key!r} names shard {entry.shard!r},"
                                            " which the manifest does not list")
             counts[entry.shard] += 1
+        for warning in self.warnings:
+            if warning.key not in keys:
+                raise ManifestError(where, f"warning of sample {warning.key!r}, which the "
+                                           "manifest does not list")
         for record in self.shards:
             if record.samples != counts[record.file]:
                 raise ManifestError(where, f"shard {record.file!r} is listed with "

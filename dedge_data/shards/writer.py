@@ -36,8 +36,8 @@ from dedge_data.files import fsync_directory
 from dedge_data.shards.encoded import EncodedField, EncodedSample, WriteSettings
 from dedge_data.shards.stamps import clear_superblock_times
 from dedge_data.shards.manifest import (
-    FORMAT_NAME, FORMAT_VERSION, KEYS_DATASET, PARTIAL_SUFFIX, SampleEntry, ShardRecord, SkippedSample,
-    sha256_file,
+    FORMAT_NAME, FORMAT_VERSION, KEYS_DATASET, PARTIAL_SUFFIX, SampleEntry, SampleWarning, ShardRecord,
+    SkippedSample, sha256_file,
 )
 
 RESERVED_PREFIX = "_dedge"
@@ -294,6 +294,7 @@ class ShardWriter:
         self._keys: set[str] = set()
         self._ancestors: set[str] = set()     # group paths above the samples written so far
         self._skipped: list[SkippedSample] = []
+        self._warnings: list[SampleWarning] = []
         self.record: ShardRecord | None = None   # set once the shard is complete
 
     def __enter__(self) -> ShardWriter:
@@ -389,6 +390,12 @@ class ShardWriter:
         """Record that sample ``key`` was left out of this shard, and why (kept in the sidecar)."""
         self._skipped.append(SkippedSample(key=key, reason=reason, shard=self.path.name))
 
+    def warn(self, warning: SampleWarning) -> None:
+        """Record a warning of a sample written to this shard (kept in the sidecar)."""
+        if warning.key not in self._keys:
+            raise ValueError(f"{self.path.name}:{warning.key}: a warning of a sample not in this shard")
+        self._warnings.append(warning)
+
     def _finish(self) -> None:
         assert self._file is not None
         keys = [entry.key for entry in self._entries]
@@ -406,7 +413,8 @@ class ShardWriter:
                                   bytes=size, sha256=digest,
                                   entries=list(self._entries), skipped=list(self._skipped),
                                   compression=self.compression,
-                                  format_version=self.format_version)
+                                  format_version=self.format_version,
+                                  warnings=list(self._warnings))
         self.record.save_sidecar(self.path)
 
     def _abort(self) -> None:
