@@ -27,3 +27,8 @@ class FiniteFloatRange(click.FloatRange):
         if not math.isfinite(number):
             self.fail(f"{value!r} is not a finite number.", param, ctx)
         return super().convert(number, param, ctx)
+
+
+# A seed every generator the commands seed takes (numpy's SeedSequence refuses negatives, torch's
+# manual_seed a seed past 64 bits); refused at parse time, naming the option, not deep in a run.
+SEED = click.IntRange(0, 2**32 - 1)

@@ -142,6 +142,24 @@ def _shorten(text: str, limit: int) -> str:
     return text[: max(0, limit - 3)].rsplit(" ", 1)[0] + "..."
 
 
+class ByteSize(click.ParamType):
+    """A byte count as ``parse_size`` reads it (``20G``, ``512M``, bytes), at least 1: refused at
+    parse time naming the option, not when the first shard is cached (a 0-byte cache holds none)."""
+
+    name = "size"
+
+    def convert(self, value, param, ctx):  # type: ignore[override]
+        if isinstance(value, int):
+            return value
+        try:
+            size = parse_size(value)
+        except ValueError as err:
+            self.fail(str(err), param, ctx)
+        if size < 1:
+            self.fail(f"{value!r} is 0 bytes; the cache must hold at least 1 byte (e.g. 20G)", param, ctx)
+        return size
+
+
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="dedge")
 @click.option("--storage-options", metavar="JSON", default=None,
@@ -150,14 +168,14 @@ def _shorten(text: str, limit: int) -> str:
                    "credentials come from the environment or ~/.aws).")
 @click.option("--cache", "cache_dir", type=click.Path(file_okay=False), default=None,
               help="Keep whole shards read from URLs in this local folder (checked against the manifest).")
-@click.option("--cache-size", default="20G", show_default=True,
-              help="Most bytes the --cache folder may hold (least recently used shards go first).")
-def main(storage_options: str | None, cache_dir: str | None, cache_size: str) -> None:
+@click.option("--cache-size", type=ByteSize(), default="20G", show_default=True,
+              help="Most bytes the --cache folder may hold, at least 1 (least recently used shards go first).")
+def main(storage_options: str | None, cache_dir: str | None, cache_size: int) -> None:
     """dedge-data: stereo datasets with depth-edge supervision, and the Dedge-AGMNet trainer."""
     try:
         set_default_storage_options(None if storage_options is None else
                                     parse_storage_options(storage_options))
-        set_default_cache(cache_dir, parse_size(cache_size))
+        set_default_cache(cache_dir, cache_size)
     except ValueError as err:
         raise click.BadParameter(str(err)) from err
 

@@ -24,6 +24,17 @@ from dedge_data.shards.manifest import ManifestError
 ROOT = click.Path(exists=True, file_okay=False, path_type=Path)
 
 
+def _check_part(ctx: click.Context, param: click.Parameter, value: int) -> int:
+    """``--shard-index`` must name one of the ``--num-shards`` parts: checked by whichever of the
+    two click reads second, so a part that does not exist is a usage error before anything runs."""
+    given = {**ctx.params, param.name: value}
+    index, parts = given.get("shard_index"), given.get("num_shards")
+    if index is not None and parts is not None and index >= parts:
+        raise click.BadParameter(f"{index} is not in the range 0<=x<{parts} (--num-shards {parts}).",
+                                 ctx=ctx, param_hint="'--shard-index'")
+    return value
+
+
 def common_options(command: Callable[..., Any]) -> Callable[..., Any]:
     """The options every ``convert`` subcommand shares (how to run, not what to read)."""
     options = [
@@ -33,9 +44,9 @@ def common_options(command: Callable[..., Any]) -> Callable[..., Any]:
                      help="Processes converting, this one included (one per core; the output is the same for any number)."),
         click.option("--shard-size", type=click.IntRange(min=1), default=DEFAULT_SHARD_SIZE, show_default=True,
                      help="Samples per shard file."),
-        click.option("--shard-index", type=click.IntRange(min=0), default=0, show_default=True,
-                     help="Convert only shards whose number is I mod --num-shards (cluster array jobs)."),
-        click.option("--num-shards", type=click.IntRange(min=1), default=1, show_default=True,
+        click.option("--shard-index", type=click.IntRange(min=0), default=0, show_default=True, callback=_check_part,
+                     help="Convert only shards whose number is I mod --num-shards, I below it (cluster array jobs)."),
+        click.option("--num-shards", type=click.IntRange(min=1), default=1, show_default=True, callback=_check_part,
                      help="Number of parts; join the parts' folders with `dedge merge`."),
         click.option("--edge-radius", type=click.IntRange(min=1, max=MAX_RADIUS), default=DEFAULT_RADIUS,
                      show_default=True, help=f"Edge band radius in pixels, 1..{MAX_RADIUS} (docs/labels.md)."),

@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from dedge_data.demo import DemoError, DemoSummary, run_demo
+from dedge_data.params import SEED
 
 DEFAULT_OUT = "demo-out"
 
@@ -14,7 +15,7 @@ DEFAULT_OUT = "demo-out"
 @click.command()
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path), default=DEFAULT_OUT)
 @click.option("--quick", is_flag=True, help="Smaller trees and a shorter training (about a minute).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the data and the training.")
+@click.option("--seed", type=SEED, default=0, show_default=True, help="Seed of the data and the training.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True,
               help="Where to train (auto: CUDA when present).")
 @click.option("--threads", type=click.IntRange(min=1), default=None,

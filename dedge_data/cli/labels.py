@@ -14,6 +14,7 @@ from pathlib import Path
 import click
 
 from dedge_data.cli.synth import SizeType
+from dedge_data.params import SEED, FiniteFloatRange
 from dedge_data.qa.quality_sources import samples_from_path, scene_samples
 from dedge_data.qa.quality_table import edge_quality_tables
 from labelgen.bsds import DEFAULT_MAX_DIST
@@ -46,16 +47,16 @@ def tolerance_text(rows: list) -> str:
 @click.argument("path", required=False, type=click.Path(exists=True, path_type=Path))
 @click.option("--scenes", type=click.IntRange(min=1), default=None,
               help="Measure N synthetic scenes (Cityscapes ids, exact dense disparity) instead of PATH.")
-@click.option("--seed", type=int, default=0, show_default=True, help="First scene seed (with --scenes).")
+@click.option("--seed", type=SEED, default=0, show_default=True, help="First scene seed (with --scenes).")
 @click.option("--size", type=SizeType(), default=DEFAULT_SCENE_SIZE, show_default=True,
               help="Scene size HxW (with --scenes).")
 @click.option("--limit", type=click.IntRange(min=1), default=None,
               help="At most N frames per dataset (default: all).")
 @click.option("--radius", type=click.IntRange(1, MAX_RADIUS), default=2, show_default=True,
               help="Edge radius r of every source and of the reference.")
-@click.option("--tolerance", type=click.FloatRange(min=0), default=2.0, show_default=True,
+@click.option("--tolerance", type=FiniteFloatRange(min=0), default=2.0, show_default=True,
               help="Match distance in pixels.")
-@click.option("--max-dist", type=click.FloatRange(min=0, min_open=True), default=DEFAULT_MAX_DIST,
+@click.option("--max-dist", type=FiniteFloatRange(min=0, min_open=True), default=DEFAULT_MAX_DIST,
               show_default=True, help="BSDS table: match distance as a fraction of the frame diagonal.")
 @click.option("--json", "as_json", is_flag=True, help="Print the rows as JSON.")
 def label_qa(path: Path | None, scenes: int | None, seed: int, size: tuple[int, int], limit: int | None,

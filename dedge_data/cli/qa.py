@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from dedge_data.params import SEED
 from dedge_data.qa.panel import DEFAULT_TILE_WIDTH
 from dedge_data.qa.report import DEFAULT_SAMPLES, DEFAULT_SCAN, ReportOptions, sample_panel, save_png, write_report
 from dedge_data.qa.calibration import FLAG_THRESHOLD
@@ -34,7 +35,7 @@ def _message(err: Exception) -> str:
 @click.option("--sort", type=click.Choice(SORT_KEYS), default="suspicion", show_default=True,
               help="suspicion: likely mislabelled first; edge-density: most edges first; "
                    "random: seeded shuffle.")
-@click.option("--seed", type=int, default=0, show_default=True,
+@click.option("--seed", type=SEED, default=0, show_default=True,
               help="Seed of --sort random and of --scan subsets.")
 @click.option("--scan", type=click.IntRange(min=1), default=DEFAULT_SCAN, show_default=True,
               help="Score at most this many samples (a seeded subset of larger selections).")

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from dedge_data.params import SEED, FiniteFloatRange
 from dedge_data.synthetic import write_tree
 from dedge_data.synthetic.scene import check_size
 from dedge_data.synthetic.sceneflow_tree import SUBSETS as SCENEFLOW_SUBSETS
@@ -41,7 +42,7 @@ class SizeType(click.ParamType):
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--n", "n", type=click.IntRange(min=1), default=4, show_default=True,
               help="Frames per split (each SceneFlow subset, each Cityscapes/KITTI split).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the whole tree.")
+@click.option("--seed", type=SEED, default=0, show_default=True, help="Seed of the whole tree.")
 @click.option("--size", type=SizeType(), default=DEFAULT_SIZE_TEXT, show_default=True,
               help="Frame size as HxW (height x width), e.g. 540x960.")
 @click.option("--split", "splits", multiple=True,
@@ -49,9 +50,9 @@ class SizeType(click.ParamType):
 @click.option("--subset", "subsets", multiple=True, type=click.Choice(SCENEFLOW_SUBSETS),
               help="SceneFlow only: subsets to write (repeatable); default: flyingthings3d.")
 @click.option("--integer-disparity", is_flag=True, help="Make every disparity an integer.")
-@click.option("--noise", "noise_sigma", type=click.FloatRange(min=0), default=0.0, show_default=True,
+@click.option("--noise", "noise_sigma", type=FiniteFloatRange(min=0), default=0.0, show_default=True,
               help="Gaussian sensor noise, in grey levels.")
-@click.option("--colour-shift", type=click.FloatRange(min=0, max=1, max_open=True), default=0.0, show_default=True,
+@click.option("--colour-shift", type=FiniteFloatRange(min=0, max=1, max_open=True), default=0.0, show_default=True,
               help="Colour difference of the right view (0.1 = up to 10 % gain per channel).")
 def synth(dataset: str, out: Path, n: int, seed: int, size: tuple[int, int], splits: tuple[str, ...],
           subsets: tuple[str, ...], integer_disparity: bool, noise_sigma: float, colour_shift: float) -> None:
