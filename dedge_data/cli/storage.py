@@ -30,8 +30,10 @@ def _url(value: str, hint: str) -> str:
 def upload(local: Path, url: str, progress: bool) -> None:
     """Copy the shard folder LOCAL to URL (s3://..., any fsspec URL), the manifest last.
 
-    Each shard is checked against the manifest's sha256 before it goes up; objects already
-    there with the recorded size are kept, so rerunning an interrupted upload resumes it.
+    Each shard is checked against the manifest's sha256 before it goes up. A shard already
+    there is kept only when the sidecar beside it records the same sha256 (and the object the
+    same size), so rerunning an interrupted upload resumes it, and uploading over another shard
+    set replaces every shard of it; the old manifest is removed before anything is replaced.
     """
     manifest = storage.upload_folder(local, _url(url, "URL"), progress=progress)
     click.echo(f"{url}: {len(manifest.samples)} samples in {len(manifest.shards)} shard(s) "
@@ -43,12 +45,17 @@ def upload(local: Path, url: str, progress: bool) -> None:
 @click.argument("local", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--progress/--no-progress", default=True, show_default=True,
               help="Show a progress bar.")
-def download(url: str, local: Path, progress: bool) -> None:
+@click.option("--replace", is_flag=True,
+              help="LOCAL may hold another shard set: remove its manifest and the shards only it "
+                   "names, then download. Without it such a folder is refused.")
+def download(url: str, local: Path, progress: bool, replace: bool) -> None:
     """Copy the shard folder at URL into LOCAL, each shard checked against the manifest's sha256.
 
     A shard whose copy differs is never renamed into place; shards already in LOCAL with the
-    recorded size and sha256 are kept, and the manifest is written last.
+    recorded size and sha256 are kept, and the manifest is written last. A LOCAL holding the
+    same manifest resumes; one holding another shard set's manifest is refused (--replace).
     """
-    manifest = storage.download_folder(_url(url, "URL"), local, progress=progress)
+    manifest = storage.download_folder(_url(url, "URL"), local, progress=progress,
+                                       replace=replace)
     click.echo(f"{local}: {len(manifest.samples)} samples in {len(manifest.shards)} shard(s) "
                f"downloaded from {url}, checksums verified")

@@ -303,10 +303,19 @@ class ShardSet:
         return err.problem if isinstance(err, ManifestError) else _detail(err)
 
     def _close_one(self, shard: str) -> None:
-        self._handles.pop(shard).close()
+        """Close one shard; a close that fails is ignored. A remote object shorter than its
+        record (a truncated upload) fails its reads, and then HDF5's close too ("Can't
+        decrement id ref count"): the read's ShardReadError is what to report, and a
+        read-only file loses nothing by it."""
+        handle = self._handles.pop(shard)
         stream = self._streams.pop(shard, None)
-        if stream is not None:
-            stream.close()
+        try:
+            handle.close()
+        except HDF5_ERRORS:
+            pass
+        finally:
+            if stream is not None:
+                stream.close()
 
     def close(self) -> None:
         """Close the files this process opened."""

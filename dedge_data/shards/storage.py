@@ -19,6 +19,7 @@ against the manifest's sha256 when fetched, and read with HDF5's native driver.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import posixpath
@@ -32,9 +33,12 @@ from typing import IO, Any
 import click
 from tqdm import tqdm
 
-from dedge_data.files import TEMP_SUFFIX, atomic_write
+from dedge_data import stops
+from dedge_data.files import TEMP_SUFFIX, atomic_write, temporaries_of
+from dedge_data.shards.lock import FolderLock
 from dedge_data.shards.manifest import (
-    MANIFEST_NAME, Manifest, ManifestError, copy_hashing, parse_json, shard_file, sidecar_path,
+    MANIFEST_NAME, Manifest, ManifestError, ShardRecord, copy_hashing, parse_json, shard_file,
+    sidecar_path,
 )
 
 # A scheme, then "://": what a URL looks like (a local path never has it; "C:\x" has no "//").
@@ -48,6 +52,15 @@ TRANSFER_BLOCK_BYTES = 8 << 20
 DEFAULT_CACHE_BYTES = 20 << 30
 CACHE_SUFFIX = ".h5"
 STALE_TEMP_S = 3600   # a download's temporary file this old belongs to a killed process
+# What a request waits for an endpoint that accepts connections and never answers, unless the
+# storage options say otherwise (docs/storage.md, "Timeouts"): two tries of a 15 s read, so
+# one request fails in about 31 s.
+CONNECT_TIMEOUT_S = 5
+READ_TIMEOUT_S = 15
+REQUEST_TRIES = 2
+BUCKET_PROTOCOLS = ("s3", "s3a", "gs", "gcs", "az", "abfs")
+MISSING_BUCKET = re.compile(r"NoSuchBucket|bucket does not exist|no such bucket", re.IGNORECASE)
+SCRATCH_ENV = "XDG_CACHE_HOME"
 
 _default_options: dict[str, Any] = {}
 _default_cache: dict[str, Any] = {}      # "folder", "max_bytes": ``dedge --cache DIR``
@@ -124,20 +137,85 @@ def _problem(err: BaseException) -> str:
     return text.splitlines()[0]
 
 
+def _is_timeout(err: BaseException) -> bool:
+    """botocore's Read/ConnectTimeoutError, aiohttp's and asyncio's, fsspec's FSTimeoutError."""
+    return isinstance(err, TimeoutError) or "Timeout" in type(err).__name__
+
+
+def _endpoint(url: str, err: BaseException) -> str:
+    """The server that did not answer: botocore names it, else the URL's host."""
+    named = re.search(r'endpoint URL: "([a-z]+://[^/"]+)', str(err))
+    if named:
+        return named[1]
+    scheme, rest = url.split("://", 1)
+    return f"{scheme}://{rest.split('/', 1)[0]}"
+
+
+def bucket_of(url: str) -> str | None:
+    """The bucket (container) a URL of an object store names; None for other file systems."""
+    scheme, rest = url.split("://", 1)
+    return rest.split("/", 1)[0] if scheme.lower() in BUCKET_PROTOCOLS else None
+
+
 @contextmanager
 def remote_errors(url: str, action: str) -> Iterator[None]:
-    """Any failure of the store (missing object, no access, no connection) as a StorageError."""
+    """Any failure of the store (missing object or bucket, no access, no answer) as a
+    StorageError."""
     try:
         yield
     except ManifestError:
         raise
     except FileNotFoundError as err:
+        bucket = bucket_of(url)
+        if bucket and MISSING_BUCKET.search(str(err)):
+            raise StorageError(url, f"{action}: the bucket {bucket!r} does not exist; create "
+                                    "it, or check the URL and the endpoint") from err
         raise StorageError(url, f"{action}: no such object") from err
     except PermissionError as err:
         raise StorageError(url, f"{action}: access denied ({_problem(err)}); check the "
                                 "credentials (environment, ~/.aws, --storage-options)") from err
     except Exception as err:  # noqa: BLE001 - botocore, aiohttp, fsspec errors: no common base
+        if _is_timeout(err):
+            raise StorageError(url, f"{action}: no answer from {_endpoint(url, err)} "
+                                    f"({type(err).__name__}); check the endpoint and the "
+                                    "network, or raise the timeouts in --storage-options "
+                                    "(docs/storage.md)") from err
         raise StorageError(url, f"{action} ({type(err).__name__}: {_problem(err)})") from err
+
+
+def with_default_timeouts(protocol: str, options: Mapping[str, Any]) -> dict[str, Any]:
+    """``options`` with this project's connect and read timeouts and tries where they name
+    none: s3fs's defaults retry a request that gets no answer 25 times (5 by botocore, 5 by
+    s3fs), so a silent endpoint held a command for minutes. Every request dedge makes is a GET,
+    HEAD, LIST, DELETE or whole-object PUT: all safe to repeat, so one retry is kept."""
+    options = dict(options)
+    if protocol in ("s3", "s3a"):
+        options["config_kwargs"] = {
+            "connect_timeout": CONNECT_TIMEOUT_S, "read_timeout": READ_TIMEOUT_S,
+            "retries": {"total_max_attempts": REQUEST_TRIES, "mode": "standard"},
+            **options.get("config_kwargs", {})}
+    elif protocol in ("http", "https"):
+        client = dict(options.get("client_kwargs", {}))
+        timeout = client.get("timeout", {})
+        if isinstance(timeout, Mapping):   # JSON cannot hold aiohttp's ClientTimeout
+            import aiohttp
+            client["timeout"] = aiohttp.ClientTimeout(**{
+                "sock_connect": CONNECT_TIMEOUT_S, "sock_read": READ_TIMEOUT_S, **timeout})
+        options["client_kwargs"] = client
+    return options
+
+
+def scratch_folder(url: str, base: str | os.PathLike | None = None) -> Path:
+    """The local folder a conversion into ``url`` writes its shards in first: one per URL,
+    under ``base`` (``--scratch``) or ``$XDG_CACHE_HOME/dedge/scratch`` (``~/.cache/...``), so
+    a resume finds what a killed run left there, and two runs into one URL on one machine meet
+    at its lock."""
+    if base is None:
+        cache = os.environ.get(SCRATCH_ENV) or os.path.join(os.path.expanduser("~"), ".cache")
+        base = Path(cache) / "dedge" / "scratch"
+    scheme, rest = url.split("://", 1)
+    canonical = f"{scheme.lower()}://{posixpath.normpath(rest) if rest else ''}"
+    return Path(base) / hashlib.sha256(canonical.encode("utf-8")).hexdigest()[:32]
 
 
 class RemoteFolder:
@@ -173,7 +251,10 @@ class RemoteFolder:
                 raise StorageError(self.url, "reading URLs needs fsspec: pip install "
                                              "'dedge-data[s3]'") from err
             try:
-                self._fs, self._root = fsspec.core.url_to_fs(self.url, **self.storage_options)
+                self._fs, self._root = fsspec.core.url_to_fs(
+                    self.url, **with_default_timeouts(self.protocol, self.storage_options))
+                if self.protocol in ("s3", "s3a"):
+                    self._fs.retries = 1   # s3fs's own loop: botocore does the one retry
             except ImportError as err:
                 hint = INSTALL_HINT.get(self.protocol, f"install the fsspec package for "
                                                        f"{self.protocol}://")
@@ -263,16 +344,52 @@ class RemoteFolder:
 
         with remote_errors(self.child(name), "cannot upload"):
             self._parent_for(name)
-            self.fs.put_file(os.fspath(local), self.path(name), callback=_Progress())
+            try:
+                self.fs.put_file(os.fspath(local), self.path(name), callback=_Progress())
+            except stops.Stopped:
+                if getattr(self.fs, "local_file", False):   # file:// copies in place: no half file
+                    self.fs.rm_file(self.path(name))       # (an object store shows none)
+                raise
+
+    def _whole(self, name: str) -> IO[bytes]:
+        """``name`` opened for one pass from start to end, in TRANSFER_BLOCK_BYTES requests."""
+        return self.fs.open(self.path(name), "rb", block_size=TRANSFER_BLOCK_BYTES,
+                            cache_type="none")
+
+    def sha256(self, name: str) -> str:
+        """The sha256 of object ``name``, read once (nothing is written locally)."""
+        with remote_errors(self.child(name), "cannot read"), self._whole(name) as src, \
+                open(os.devnull, "wb") as sink:
+            return copy_hashing(src, sink)
+
+    def sidecar(self, name: str) -> ShardRecord:
+        """The record the sidecar beside shard object ``name`` holds (a ManifestError if it
+        cannot be read). A sidecar goes up after its shard and is removed before the shard is
+        replaced, so it describes the object beside it."""
+        side = sidecar_path(name).as_posix()
+        return ShardRecord.from_dict(self.read_json(side, "sidecar record"), self.child(side))
+
+    def holds(self, record: ShardRecord, listing: Mapping[str, int]) -> bool:
+        """Whether the object of ``record`` is there with its content: the sidecar beside it
+        names the record's sha256 and size, and the object has that size. Never the size
+        alone: shards of another conversion often have the same names and sizes."""
+        if listing.get(record.file) != record.bytes:
+            return False
+        if sidecar_path(record.file).as_posix() not in listing:
+            return False
+        try:
+            theirs = self.sidecar(record.file)
+        except ManifestError:
+            return False
+        return (theirs.sha256, theirs.bytes) == (record.sha256, record.bytes)
 
     def download(self, name: str, local: str | os.PathLike, expected_sha256: str | None = None,
                  on_bytes: Callable[[int], None] | None = None) -> str:
         """Copy ``name`` to ``local`` through a temporary name, hashing on the way; returns the
         sha256. With ``expected_sha256``, a copy that differs is never renamed into place."""
         url = self.child(name)
-        with remote_errors(url, "cannot download"), \
-                self.fs.open(self.path(name), "rb", block_size=TRANSFER_BLOCK_BYTES,
-                             cache_type="none") as src, atomic_write(local, "wb") as dst:
+        with remote_errors(url, "cannot download"), self._whole(name) as src, \
+                atomic_write(local, "wb") as dst:
             sha256 = copy_hashing(src, dst, on_bytes)
             if expected_sha256 is not None and sha256 != expected_sha256:
                 raise StorageError(url, f"sha256 {sha256[:12]}... does not match the "
@@ -282,6 +399,15 @@ class RemoteFolder:
     def remove(self, name: str) -> None:
         with remote_errors(self.child(name), "cannot remove"):
             self.fs.rm_file(self.path(name))
+
+    def discard(self, name: str) -> None:
+        """Remove ``name`` if it is there (S3 deletes a missing key without complaint; a local
+        or memory file system raises FileNotFoundError)."""
+        with remote_errors(self.child(name), "cannot remove"):
+            try:
+                self.fs.rm_file(self.path(name))
+            except FileNotFoundError:
+                pass
 
 
 class ShardLocation(click.ParamType):
@@ -305,6 +431,21 @@ def byte_bar(total: int, desc: str, progress: bool) -> tqdm:
     """The progress bar of a transfer, in bytes."""
     return tqdm(total=total, unit="B", unit_scale=True, unit_divisor=1024, desc=desc,
                 disable=not progress, dynamic_ncols=True)
+
+
+def moved(bar: tqdm) -> Callable[[int], None]:
+    """The ``on_bytes`` of a transfer: the bar moves, and a stop asked for meanwhile is raised
+    between two blocks (dedge_data.stops)."""
+    def on_bytes(count: int) -> None:
+        bar.update(count)
+        stops.check()
+    return on_bytes
+
+
+def _transferred(done: list[ShardRecord], todo: list[ShardRecord], shards: int, verb: str,
+                 where: str | os.PathLike) -> str:
+    """What a stopped upload or download finished, for its one line (stops.completion)."""
+    return f"{shards - len(todo) + len(done)} of {shards} shards {verb} {where}"
 
 
 class ShardCache:
@@ -382,49 +523,111 @@ def folder_and_manifest(url: str) -> tuple[str, str]:
 def upload_folder(local: str | os.PathLike, url: str, *, progress: bool = False,
                   storage_options: Mapping[str, Any] | None = None) -> Manifest:
     """Copy the shard folder ``local`` to ``url``: each shard (checked against the manifest's
-    sha256 first) and its sidecar, then the manifest, last. Objects already there with the
-    recorded size are kept, so an interrupted upload resumes where it stopped."""
+    sha256 first) and its sidecar, then the manifest, last. A shard already there is kept only
+    when ``RemoteFolder.holds`` it (the sha256 beside it is the local one), so an interrupted
+    upload resumes where it stopped and an upload over another shard set replaces all of it.
+    Before the first object is replaced the remote manifest is removed, and before a shard its
+    sidecar, so no reader ever sees a record naming an object it does not describe."""
     folder = Path(local)
     manifest = Manifest.load(folder)
     remote = RemoteFolder(url, storage_options)
     listing = remote.listing()
-    todo = [record for record in manifest.shards if listing.get(record.file) != record.bytes
-            or sidecar_path(record.file).as_posix() not in listing]
+    todo = [record for record in manifest.shards if not remote.holds(record, listing)]
+    stale_manifest = MANIFEST_NAME in listing
+    uploaded: list[ShardRecord] = []
     with byte_bar(sum(record.bytes for record in todo), f"upload -> {remote.url}",
-                  progress) as bar:
+                  progress) as bar, stops.completion(lambda: _transferred(
+                      uploaded, todo, len(manifest.shards), "uploaded to", remote.url)):
         for record in todo:
+            stops.check()
             path = shard_file(folder, record.file)
             if not record.matches_file(path):
                 raise ManifestError(path, "size or sha256 does not match the manifest; run "
                                           "dedge verify on the folder before uploading it")
-            remote.upload(path, record.file, bar.update)
-            side = sidecar_path(path)
-            if side.is_file():
-                remote.upload(side, sidecar_path(record.file).as_posix())
+            if stale_manifest:   # before the first object is replaced
+                remote.remove(MANIFEST_NAME)
+                stale_manifest = False
+            side = sidecar_path(record.file).as_posix()
+            if side in listing:
+                remote.remove(side)
+            remote.upload(path, record.file, moved(bar))
+            if sidecar_path(path).is_file():
+                remote.upload(sidecar_path(path), side)
             else:
-                remote.write_json(sidecar_path(record.file).as_posix(), record.to_dict())
+                remote.write_json(side, record.to_dict())
+            uploaded.append(record)
     remote.upload(folder / MANIFEST_NAME, MANIFEST_NAME)
     return manifest
 
 
+def _shard_list(manifest: Manifest) -> list[tuple[str, str]]:
+    return [(record.file, record.sha256) for record in manifest.shards]
+
+
+def _make_room(out: Path, manifest: Manifest, url: str, replace: bool) -> None:
+    """Refuse to download into a folder holding another shard set's manifest (other shards or
+    sha256 values; the same one is a resume), unless ``replace``: then that manifest goes first
+    and the shards it names that ``manifest`` does not, so the folder never has a manifest
+    naming shards it does not hold, nor keeps shards no manifest names."""
+    path = out / MANIFEST_NAME
+    if not path.exists():
+        return
+    try:
+        theirs = Manifest.load(path)
+    except ManifestError as err:
+        theirs, reason = None, f"cannot be read ({err.problem})"
+    else:
+        if _shard_list(theirs) == _shard_list(manifest):
+            return
+        reason = (f"is the manifest of another shard set than {url} (other shards or sha256 "
+                  "values)")
+    if not replace:
+        raise ManifestError(path, f"{reason}; download into another folder, or pass --replace "
+                                  "to replace that shard set")
+    path.unlink()
+    wanted = {record.file for record in manifest.shards}
+    for record in [] if theirs is None else theirs.shards:
+        if record.file not in wanted:
+            shard_file(out, record.file).unlink(missing_ok=True)
+            sidecar_path(shard_file(out, record.file)).unlink(missing_ok=True)
+
+
 def download_folder(url: str, local: str | os.PathLike, *, progress: bool = False,
-                    storage_options: Mapping[str, Any] | None = None) -> Manifest:
+                    storage_options: Mapping[str, Any] | None = None,
+                    replace: bool = False) -> Manifest:
     """Copy the shard folder at ``url`` into ``local``: each shard through a temporary name,
     renamed only when its sha256 matches the manifest, with its sidecar; the manifest last.
-    Shards already there with the recorded size and sha256 are kept."""
+    Shards already there with the recorded size and sha256 are kept. A folder holding another
+    shard set is refused unless ``replace`` (``_make_room``)."""
     folder_url, name = folder_and_manifest(url)
     remote = RemoteFolder(folder_url, storage_options)
     manifest = Manifest.from_dict(remote.read_json(name, "manifest"), remote.child(name))
     out = Path(local)
-    out.mkdir(parents=True, exist_ok=True)
+    with FolderLock(out, "download"):   # one download per folder: a killed one's files are ours
+        _make_room(out, manifest, remote.child(name), replace)
+        _download_locked(remote, manifest, out, progress)
+    return manifest
+
+
+def _download_locked(remote: RemoteFolder, manifest: Manifest, out: Path, progress: bool) -> None:
+    """The shards (then each sidecar, then the manifest) of ``download_folder``, which holds
+    ``out``'s lock; first the temporary files a killed download left."""
+    for name in [MANIFEST_NAME, *(sidecar_path(record.file).as_posix() for record in manifest.shards),
+                 *(record.file for record in manifest.shards)]:
+        for path in temporaries_of(out / name):
+            path.unlink()
     listing = remote.listing()
     todo = [record for record in manifest.shards if not record.matches_file(out / record.file)]
+    done: list[ShardRecord] = []
     with byte_bar(sum(record.bytes for record in todo), f"download {remote.url}",
-                  progress) as bar:
+                  progress) as bar, stops.completion(lambda: _transferred(
+                      done, todo, len(manifest.shards), "downloaded into", out)):
         for record in todo:
+            stops.check()
             target = out / record.file
             target.parent.mkdir(parents=True, exist_ok=True)
-            remote.download(record.file, target, record.sha256, bar.update)
+            remote.download(record.file, target, record.sha256, moved(bar))
+            done.append(record)
     for record in manifest.shards:   # each shard's own sidecar (its own format version)
         side = sidecar_path(record.file).as_posix()
         if side in listing:
@@ -432,4 +635,3 @@ def download_folder(url: str, local: str | os.PathLike, *, progress: bool = Fals
         else:
             record.save_sidecar(out / record.file)
     manifest.save(out / MANIFEST_NAME)
-    return manifest

@@ -42,6 +42,14 @@ class Place:
         return RemoteFolder(self.url, self.storage_options).path(name)
 
 
+@pytest.fixture(autouse=True)
+def scratch_home(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """Where conversions to URLs keep their default scratch folders: under the test's own
+    folder, never the user's ~/.cache (child processes inherit it)."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg-cache"))
+    return tmp_path / "xdg-cache" / "dedge" / "scratch"
+
+
 @pytest.fixture(scope="session")
 def s3_endpoint() -> Iterator[str]:
     """A moto S3 server on 127.0.0.1 (a free port), for the whole session."""
