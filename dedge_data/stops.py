@@ -95,7 +95,8 @@ def handling() -> Iterator[None]:
     previous_hook = sys.unraisablehook
     _received, _owner_pid = None, os.getpid()
     for signum in SIGNALS:
-        signal.signal(signum, _on_signal)
+        if previous[signum] is not signal.SIG_IGN:   # ignored by whoever started us (nohup, `cmd &`): stay so
+            signal.signal(signum, _on_signal)
     sys.unraisablehook = _silence_lost_stops
     try:
         yield

@@ -25,9 +25,10 @@ from converters import handoff
 from converters.pipeline import ConvertOptions
 from dedge_data import stops
 from dedge_data.shards.merge import merge
-from dedge_data.shards.storage import upload_folder
+from dedge_data.shards.transfer import upload_folder
 from tests.converters.test_convert_concurrency import children, cli, wait_for
 from tests.helpers.conversions import HOLD_CLI, content, convert
+from tests.helpers.signals import as_foreground_job
 from tests.helpers.trees import build_kitti2012
 
 REPO = Path(__file__).resolve().parents[2]
@@ -45,7 +46,7 @@ def leftovers(folder: Path) -> list[str]:
 def start(command: list[str], **env: str) -> subprocess.Popen:
     """``command`` in a new process group (so SIGINT can reach all of it, as from a terminal)."""
     return subprocess.Popen(command, cwd=REPO, env=dict(os.environ, **env), start_new_session=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            preexec_fn=as_foreground_job, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def stop(run: subprocess.Popen, signum: int) -> str:
@@ -205,6 +206,15 @@ class _SignalsWhenCollected:
 
 
 def test_a_stop_lost_in_a_finalizer_is_raised_at_the_next_check_and_prints_nothing(capfd) -> None:
+    # as in a terminal, whatever the runner inherited (a background job starts with SIGINT ignored)
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _lose_a_stop_in_a_finalizer(capfd)
+    finally:
+        signal.signal(signal.SIGINT, inherited)
+
+
+def _lose_a_stop_in_a_finalizer(capfd) -> None:
     with pytest.raises(stops.Stopped) as raised:
         with stops.handling():
             victim = _SignalsWhenCollected()
@@ -216,6 +226,19 @@ def test_a_stop_lost_in_a_finalizer_is_raised_at_the_next_check_and_prints_nothi
     assert str(raised.value) == "Stopped by SIGINT; rerun the same command to resume"
     assert capfd.readouterr().err == ""
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored after the command
+
+
+def test_a_signal_ignored_by_whoever_started_the_command_stays_ignored() -> None:
+    inherited = signal.signal(signal.SIGINT, signal.SIG_IGN)   # `dedge convert ... &` in a script
+    try:
+        with stops.handling():
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            assert signal.getsignal(signal.SIGTERM) is not signal.SIG_IGN
+            signal.raise_signal(signal.SIGINT)
+            stops.check()   # nothing was received
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, inherited)
 
 
 def test_a_second_signal_during_the_cleanup_of_a_stop_exits_at_once() -> None:

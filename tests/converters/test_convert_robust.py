@@ -60,7 +60,7 @@ def test_sigkill_mid_run_then_resume_equals_uninterrupted(reference, tmp_path: P
     assert recorded["params"] == {"root": str(raw), "out": str(out), "workers": 1, "shard_size": 2, "shard_index": 0,
                                   "num_shards": 1, "edge_radius": 2, "limit": None, "compression": "gzip",
                                   "on_error": "fail", "chunk_checksums": True, "dask_address": None, "scratch": None, "progress": False,
-                                  "split": "training", "edge_source": "none"}
+                                  "exclude": [], "split": "training", "edge_source": "none"}
     assert sorted(p.name for p in out.glob("*.h5")) == sorted(p.name for p in expected.glob("*.h5"))
 
 

@@ -24,6 +24,7 @@ from dedge_data.shards import Manifest
 from dedge_data.shards.lock import LOCK_NAME
 from dedge_data.shards.merge import run_identity
 from tests.helpers.conversions import content
+from tests.helpers.signals import as_foreground_job
 from tests.helpers.trees import build_kitti2015, build_sceneflow
 
 FAST = ["--shard-size", "1", "--compression", "gzip", "--no-progress"]
@@ -211,7 +212,7 @@ def start_held_merge(tmp_path: Path, out: Path, *parts: Path) -> subprocess.Pope
     ready = tmp_path / "ready"
     process = subprocess.Popen([sys.executable, "-c", HELD_MERGE, str(ready), "merge", str(out),
                                 *map(str, parts), "--no-progress"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                               preexec_fn=as_foreground_job, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + WAIT_LIMIT_S
     while not ready.exists():
         assert process.poll() is None, process.communicate()

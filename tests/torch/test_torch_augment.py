@@ -230,6 +230,7 @@ def test_sparse_kitti_disparity_stays_consistent_with_its_mask_under_scaling(tmp
     sample = random_sample(0, size=(60, 120), right_view=False)
     lidar = (rng.random((60, 120)) < 0.1).astype(np.uint8)          # 10 % of pixels measured
     sample["valid"], sample["disp"] = lidar, sample["disp"] * lidar + lidar * np.float32(1.0)
+    sample["noc_valid"] = sample["noc_valid"] & lidar   # a non-occluded pixel is a measured one (schema)
     folder = write_shards(tmp_path, {"kitti/000001_10": (sample, {"dataset": "kitti2015",
                                                                    "split": "training"})})
     data = ShardDataset(folder, crop=(24, 48), augment=StereoAugment(scale_range=(0.5, 0.5)),
