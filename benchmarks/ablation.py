@@ -1,6 +1,6 @@
 """The paper's Table 1 as a benchmark: every variant trained alike, scored overall and near depth edges.
 
-    python benchmarks/ablation.py OUT [--quick] [--seeds 3] [--steps N] [--threads T] [--radius 2]
+    python -m benchmarks.ablation OUT [--quick] [--seeds 3] [--steps N] [--threads T] [--radius 2]
 
 One synthetic SceneFlow tree (PNG frames, PFM disparity, object_index) is written and converted
 with the real converter, so the depth edges come from object_index as on the real data. Then
@@ -9,9 +9,11 @@ for the same number of steps from the same seeds on the same train shards, and s
 held-out test frames:
 
 - EPE (px) and D1 (% of pixels with error > 3 px and > 5 % of the truth) over every valid pixel
-  below the maximum disparity, pooled over the frames;
-- the same over the **edge region**: those pixels within ``--radius`` px of a depth edge (the
-  shards' edge label), where the paper says the edge task helps most.
+  below the maximum disparity, pooled over the frames: the ``kitti`` protocol with that cap
+  (training.protocols);
+- the same over the **edge region** (training.edge_scores): those pixels within ``--radius`` px
+  of a depth edge (the shards' edge label), where the paper says the edge task helps most, and
+  over the **flat** rest; iBims-1's depth boundary errors ``dbe_acc`` / ``dbe_comp`` (in the JSON).
 
 It prints a table of mean and spread (sample standard deviation) over the seeds, and writes
 ``OUT/ablation.json`` (every run's figures) and ``OUT/ablation.png`` (EPE overall and near
@@ -35,19 +37,17 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))   # the repository, when run as a script
+import cv2
+import numpy as np
 
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
-
-from converters.pipeline import ConvertOptions, run_conversion  # noqa: E402
-from converters.formats.image import write_image  # noqa: E402
-from dedge_data.demo import default_threads  # noqa: E402
-from dedge_data.synthetic import write_tree  # noqa: E402
+from converters.pipeline import ConvertOptions, run_conversion
+from converters.formats.image import write_image
+from dedge_data.demo import default_threads
+from dedge_data.synthetic import write_tree
+from training.edge_scores import EdgeScores
+from training.protocols import ProtocolScores
 
 VARIANT_ORDER = ("psmnet", "agmnet", "agmnet-cv", "dedge-agmnet-shared", "dedge-agmnet")
-EDGE_LABEL = 1                       # the shards' edge map: 1 edge, 0 not, 255 ignore
-D1_PIXELS, D1_RELATIVE = 3.0, 0.05   # KITTI 2015 D1: bad when > 3 px and > 5 %
 JSON_FILE, PLOT_FILE = "ablation.json", "ablation.png"
 
 
@@ -89,35 +89,27 @@ def make_shards(out: Path, plan: AblationPlan, progress: bool) -> Path:
     return shards
 
 
-def edge_region(edge: np.ndarray, radius: float) -> np.ndarray:
-    """Pixels within ``radius`` px (Euclidean) of a depth-edge pixel."""
-    not_edge = (edge != EDGE_LABEL).astype(np.uint8)
-    if not_edge.all():
-        return np.zeros(edge.shape, bool)
-    return cv2.distanceTransform(not_edge, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) <= radius
-
-
 class Scores:
-    """Pooled sums of |error| and bad pixels, over all pixels and over the edge region."""
+    """Pooled EPE and D1 (the ``kitti`` protocol, ground truth below ``max_disp``) over all pixels,
+    the edge region within ``radius`` px of a depth edge and the flat rest, and the mean DBE."""
 
-    def __init__(self) -> None:
-        self.sums = {region: {"abs": 0.0, "bad": 0, "pixels": 0} for region in ("all", "edge")}
+    def __init__(self, radius: float, max_disp: float | None = None) -> None:
+        self.scores = ProtocolScores("kitti", max_disp)
+        self.edges = EdgeScores(radius)
 
-    def add(self, est: np.ndarray, gt: np.ndarray, valid: np.ndarray, near_edge: np.ndarray) -> None:
-        error = np.abs(est - gt)
-        bad = (error > D1_PIXELS) & (error > D1_RELATIVE * np.abs(gt))
-        for region, mask in (("all", valid), ("edge", valid & near_edge)):
-            self.sums[region]["abs"] += float(error[mask].sum())
-            self.sums[region]["bad"] += int(bad[mask].sum())
-            self.sums[region]["pixels"] += int(mask.sum())
+    def add(self, est: np.ndarray, gt: np.ndarray, valid: np.ndarray, label: np.ndarray) -> None:
+        """One frame; ``label``: its depth-edge map (0 / 1 / 255)."""
+        self.scores.add(est, gt, valid)
+        self.edges.add(self.scores, est, gt, valid, label)
 
-    def figures(self) -> dict[str, float]:
-        out: dict[str, float] = {}
-        for region, total in self.sums.items():
-            pixels = max(total["pixels"], 1)
-            out[f"epe_{region}"] = total["abs"] / pixels
-            out[f"d1_{region}"] = 100.0 * total["bad"] / pixels
-            out[f"pixels_{region}"] = total["pixels"]
+    def figures(self) -> dict[str, float | None]:
+        summary = self.edges.summary()
+        out: dict[str, float | None] = {}
+        for region in ("all", "edge", "flat"):
+            pooled = summary[region].get("pooled", {}).get("All", {})
+            out[f"epe_{region}"], out[f"d1_{region}"] = pooled.get("EPE"), pooled.get("D1-all")
+            out[f"pixels_{region}"] = summary[region]["pixels"]
+        out["dbe_acc"], out["dbe_comp"] = summary["dbe_acc"], summary["dbe_comp"]
         return out
 
 
@@ -128,15 +120,14 @@ def evaluate(model, shards: Path, plan: AblationPlan, radius: float) -> dict[str
     from dedge_data.torch import ShardDataset
 
     data = ShardDataset(shards / "test", split="test", crop=None, fields=("left", "right", "disp", "valid", "edge"))
-    scores = Scores()
+    scores = Scores(radius, max_disp=plan.max_disp)
     model.eval()
     with torch.no_grad():
         for index in range(len(data)):
             item = data[index]
             est = model(item["left"][None], item["right"][None])["disp"][-1][0].numpy()
             gt = item["disp"].numpy()
-            valid = item["valid"].numpy().astype(bool) & (gt > 0) & (gt < plan.max_disp)
-            scores.add(est, gt, valid, edge_region(item["edge"].numpy(), radius))
+            scores.add(est, gt, item["valid"].numpy().astype(bool) & (gt > 0), item["edge"].numpy())
     return scores.figures()
 
 
@@ -227,7 +218,7 @@ def draw_plot(runs: list[dict], variants: tuple[str, ...], title: str) -> np.nda
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog=f"python -m {__spec__.name}", description=__doc__.splitlines()[0])
     parser.add_argument("out", type=Path, help="folder for the data, the runs, ablation.json and ablation.png")
     parser.add_argument("--quick", action="store_true", help="tiny widths and small frames, for a CPU")
     parser.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per variant")

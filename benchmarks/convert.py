@@ -11,71 +11,68 @@ A synthetic raw tree (``dedge_data.synthetic.write_tree``, full-size frames) is
 4. a split smaller than one shard (``--small-samples`` KITTI 2015 frames, the default shard size,
    so one shard) converted with one and with two workers: the workers then decode, check and
    compress samples for the one writer (docs/format.md, "How work is split"). Both worker counts
-   must give byte-identical shards, in this phase and in phase 3; the script checks the sha256 of
-   every shard. The steps of that layout are also timed alone on one core, and from them the
-   script prints the most 2 workers could gain on 2 idle cores (its ceiling).
+   must give byte-identical shards, in this phase and in phases 2-3: the script compares the
+   sha256 of every shard of every timed run, prints how many shards and runs it compared and
+   whether they agree, writes the result to the JSON file and exits 1 when they do not. The steps
+   of that layout are also timed alone on one core, and from them the script prints the most 2
+   workers could gain on 2 idle cores (its ceiling).
 
 Targets (issue 4): convert <= 1.5x decode per sample; 2 workers >= 1.7x faster than 1, with
 many shards and (issue 20) with one. The
 stage breakdown printed last shows what bounds the first: ShardWriter alone (compression, HDF5,
 sha256) costs a fixed share of the decode time. The breakdown runs with and without the
-per-chunk Fletcher32 checksum (format version 2 vs 1), taking turns, and prints what the
-checksum costs the writer.
+per-chunk Fletcher32 checksum (format version 3 vs 1, which is also unpaged), taking turns, and
+prints what the checksum (and paging) costs the writer.
 The phases take turns for ``--repeats`` rounds and each keeps its fastest time, since the
 machine is shared. Numerical
 libraries are held to one thread so "one core" means one core.
 
-    .venv/bin/python benchmarks/convert.py [--dataset sceneflow] [--samples 16] [--repeats 3]
+    .venv/bin/python -m benchmarks.convert [--dataset sceneflow] [--samples 16] [--repeats 3]
 """
 
 from __future__ import annotations
 
-import os
-import sys
+from benchmarks.timing import Load, Timings, control_speedup, interleaved, one_thread_per_library
 
-# Run as a script, this folder is sys.path[0], and benchmarks/labelgen.py would shadow the
-# labelgen package: look modules up from the project root instead.
-if sys.path and os.path.abspath(sys.path[0]) == os.path.dirname(os.path.abspath(__file__)):
-    sys.path[0] = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if __name__ == "__main__":   # run as a program: before numpy / OpenCV / Blosc start their pools
+    one_thread_per_library()
 
-for _variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLOSC_NTHREADS"):
-    os.environ.setdefault(_variable, "1")  # before numpy / OpenCV / Blosc start their pools
+import concurrent.futures  # noqa: E402
+import functools  # noqa: E402
+import json  # noqa: E402
+import os  # noqa: E402
+import shutil  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from collections import Counter  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+from pathlib import Path  # noqa: E402
 
-import concurrent.futures
-import functools
-import json
-import shutil
-import tempfile
-import time
-from collections.abc import Callable
-from pathlib import Path
+import click  # noqa: E402
+import cv2  # noqa: E402
 
-import click
-import cv2
-
-from converters import registry
-from converters.formats.cityscapes import read_camera, read_cityscapes_disparity, read_cityscapes_labels
-from converters.formats.image import read_image
-from converters.formats.jpeg import read_jpeg
-from converters.formats.kitti import read_kitti_disparity, read_kitti_instance, read_kitti_semantic, read_obj_map
-from converters.formats.kitti_calib import KITTI2012_COLOUR_PAIR, KITTI2015_COLOUR_PAIR, read_kitti_calib
-from converters.formats.pfm import read_pfm
-from converters.formats.sceneflow import read_index_pfm
-from converters.formats.vkitti2 import (read_vkitti2_calib, read_vkitti2_classes, read_vkitti2_depth,
+from converters import handoff, registry  # noqa: E402
+from converters.edges import edge_map  # noqa: E402
+from converters.formats.cityscapes import read_camera, read_cityscapes_disparity, read_cityscapes_labels  # noqa: E402
+from converters.formats.image import read_image  # noqa: E402
+from converters.formats.jpeg import read_jpeg  # noqa: E402
+from converters.formats.kitti import (read_kitti_disparity, read_kitti_instance, read_kitti_semantic,  # noqa: E402
+                                      read_obj_map)
+from converters.formats.kitti_calib import KITTI2012_COLOUR_PAIR, KITTI2015_COLOUR_PAIR, read_kitti_calib  # noqa: E402
+from converters.formats.pfm import read_pfm  # noqa: E402
+from converters.formats.sceneflow import read_index_pfm  # noqa: E402
+from converters.formats.vkitti2 import (read_vkitti2_calib, read_vkitti2_classes, read_vkitti2_depth,  # noqa: E402
                                         read_vkitti2_instance)
-from converters.edges import edge_map
-from converters import handoff
-from converters.pipeline import ConvertOptions, convert_sample, encode_sample, run_conversion
-from dedge_data.shards import Manifest, ShardWriter
-from dedge_data.shards.encoder import SampleEncoder
-from labelgen.values import DEFAULT_RADIUS
+from converters.pipeline import ConvertOptions, convert_sample, encode_sample, run_conversion  # noqa: E402
+from dedge_data import catalog  # noqa: E402
+from dedge_data.shards import Manifest, ShardWriter  # noqa: E402
+from dedge_data.shards.encoder import SampleEncoder  # noqa: E402
+from labelgen.values import DEFAULT_RADIUS  # noqa: E402
 
-# Full frame sizes (H, W) of each dataset
-FRAME_SIZES = {"sceneflow": (540, 960), "kitti2015": (375, 1242), "kitti2012": (375, 1242),
-               "cityscapes": (1024, 2048), "vkitti2": (375, 1242)}
-SPLITS = {"sceneflow": "train", "kitti2015": "training", "kitti2012": "training", "cityscapes": "train",
-          "vkitti2": "train"}
-SYNTH_SPLITS = dict(SPLITS, sceneflow="TRAIN")  # write_tree names the folder, convert the split
+# The datasets timed, at their published frame size (H, W) and on their train split (the catalog's)
+FRAME_SIZES = {d: catalog.facts(d).frame_size for d in ("sceneflow", "kitti2015", "kitti2012", "cityscapes", "vkitti2")}
+SPLITS = {d: catalog.facts(d).train_split for d in FRAME_SIZES}
+SYNTH_SPLITS = {d: catalog.facts(d).synthetic_split(SPLITS[d]) for d in FRAME_SIZES}  # as write_tree names them
 TARGET_CONVERT_OVER_DECODE = 1.5
 TARGET_SPEEDUP_2_WORKERS = 1.7
 SMALL_SPLIT_DATASET = "kitti2015"  # a split smaller than one shard: KITTI 2015 training is 200 frames
@@ -201,34 +198,6 @@ def writer_ms(stages: dict[str, float]) -> float:
     return stages["write"] + stages["close"]
 
 
-CONTROL_LOOP = 2_000_000  # iterations of the pure-Python busy loop of the parallelism control
-
-
-def busy_loop(iterations: int = CONTROL_LOOP) -> int:
-    """Pure CPU work with no I/O and no shared state: what two processes should do in half the time."""
-    total = 0
-    for i in range(iterations):
-        total += i
-    return total
-
-
-def control_speedup() -> float:
-    """How much faster two busy processes finish than one doing both jobs, on this machine now.
-
-    Near 2 on an idle multi-core machine; near 1 when other jobs already use every core, and
-    then no worker count can speed a conversion up either.
-    """
-    start = time.perf_counter()
-    busy_loop(), busy_loop()
-    serial = time.perf_counter() - start
-    with concurrent.futures.ProcessPoolExecutor(max_workers=2) as pool:
-        list(pool.map(busy_loop, [0, 0]))  # start the workers untimed: this measures the cores only
-        start = time.perf_counter()
-        list(pool.map(busy_loop, [CONTROL_LOOP, CONTROL_LOOP]))
-        parallel = time.perf_counter() - start
-    return serial / parallel
-
-
 def pool_start_ms() -> float:
     """Milliseconds to start 2 worker processes from this process and have both run a task (what
     a one-shard conversion with 2 workers pays before its first sample starts)."""
@@ -239,26 +208,194 @@ def pool_start_ms() -> float:
     return 1000 * (started - start)
 
 
-def interleaved_best(repeats: int, phases: dict[str, tuple[set[int], Callable[[], None]]],
-                     before: Callable[[], None]) -> tuple[dict[str, float], dict[str, float]]:
-    """Fastest wall time and fastest CPU time (this process) of each phase over ``repeats`` rounds.
+class ShardHashes:
+    """The (file, sha256) of every shard each timed conversion wrote, by layout and worker count:
+    the script compares them and says what it compared, instead of asserting it."""
 
-    The phases take turns (decode, convert, decode, convert, ...) so every phase meets the same
-    load from whatever else shares the machine; ``before`` runs untimed ahead of each phase and
-    each phase runs pinned to its own set of cores. CPU time is immune to that load but only
-    counts this process, so it is meaningful for in-process (1 worker) phases only.
-    """
-    wall = {name: float("inf") for name in phases}
-    cpu = dict(wall)
+    def __init__(self) -> None:
+        self.runs: dict[str, list[tuple[int, tuple[tuple[str, str], ...]]]] = {}
+
+    def record(self, layout: str, workers: int, out: Path) -> None:
+        shards = tuple((record.file, record.sha256) for record in Manifest.load(out).shards)
+        self.runs.setdefault(layout, []).append((workers, shards))
+
+    def identical(self, layout: str) -> bool:
+        return len({shards for _, shards in self.runs[layout]}) == 1
+
+    def figures(self) -> dict[str, dict]:
+        return {layout: {"runs": len(runs), "shards": len(runs[0][1]),
+                         "runs_by_workers": dict(sorted(Counter(w for w, _ in runs).items())),
+                         "distinct_hash_sets": len({shards for _, shards in runs}),
+                         "identical": self.identical(layout)} for layout, runs in self.runs.items()}
+
+    def describe(self, layout: str) -> str:
+        seen = self.figures()[layout]
+        by_workers = ", ".join(f"{n} with {w} worker{'s' if w > 1 else ''}" for w, n in seen["runs_by_workers"].items())
+        verdict = "yes" if seen["identical"] else f"NO: {seen['distinct_hash_sets']} different sets"
+        return (f"{layout}: the sha256 of each of {seen['shards']} shard(s) in {seen['runs']} runs "
+                f"({by_workers}) compared: {verdict}")
+
+
+def write_trees(tmp: Path, dataset: str, samples: int, small_samples: int) -> tuple[Path, Path, list]:
+    """The synthetic raw trees (many shards, one shard) and the samples of the first."""
+    from dedge_data.synthetic import write_tree
+
+    root = write_tree(dataset, tmp / "raw", n=samples, seed=0, size=FRAME_SIZES[dataset],
+                      splits=[SYNTH_SPLITS[dataset]], progress=False)
+    refs = registry.get(dataset).enumerate(root, SPLITS[dataset])
+    small_root = write_tree(SMALL_SPLIT_DATASET, tmp / "raw-small", n=small_samples, seed=1,
+                            size=FRAME_SIZES[SMALL_SPLIT_DATASET], splits=[SYNTH_SPLITS[SMALL_SPLIT_DATASET]],
+                            progress=False)
+    if len(refs) != samples:
+        raise click.ClickException(f"{root}: expected {samples} samples, found {len(refs)}")
+    return root, small_root, refs
+
+
+def timed_conversions(dataset: str, root: Path, small_root: Path, refs: list, out: Path, compression: str,
+                      repeats: int, hashes: ShardHashes) -> tuple[dict[str, Timings], list[float]]:
+    """Decode and the conversions (1 and 2 workers, many shards and one shard) in interleaved rounds,
+    each pinned to one core or to all, with the parallelism control measured in every round."""
+    all_cores = os.sched_getaffinity(0)
+    one_core = {min(all_cores)}
+    shard_size = max(1, len(refs) // (2 * SHARDS_PER_WORKER))
+
+    def conversion(layout: str, data: str, tree: Path, workers: int) -> Callable[[], None]:
+        options = ConvertOptions(workers=workers, compression=compression, progress=False,
+                                 **({"shard_size": shard_size} if layout == "many shards" else {}))
+
+        def run() -> None:
+            run_conversion(data, tree, out, SPLITS[data], options=options)
+            hashes.record(layout, workers, out)
+        return run
+
+    controls: list[float] = []  # measured in every round: the load from elsewhere varies
+    phases = {
+        "control": lambda: controls.append(control_speedup()),
+        "decode": lambda: decode_files(dataset, refs),
+        "convert1_core": conversion("many shards", dataset, root, 1),
+        "convert1": conversion("many shards", dataset, root, 1),
+        "convert2": conversion("many shards", dataset, root, 2),
+        "small1": conversion("one shard", SMALL_SPLIT_DATASET, small_root, 1),
+        "small2": conversion("one shard", SMALL_SPLIT_DATASET, small_root, 2),
+    }
+    timings = interleaved(phases, repeats, before=lambda: shutil.rmtree(out, ignore_errors=True),
+                          cores={"decode": one_core, "convert1_core": one_core})
+    return timings, controls
+
+
+def step_figures(small_root: Path, out: Path, compression: str, repeats: int) -> tuple[dict[str, float], float]:
+    """The one-shard layout's step costs on one core (the best of ``repeats``) and the pool's start."""
+    all_cores = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {min(all_cores)})
+    small_refs = registry.get(SMALL_SPLIT_DATASET).enumerate(small_root, SPLITS[SMALL_SPLIT_DATASET])
+    costs: dict[str, float] = {}
     for _ in range(repeats):
-        for name, (cores, run) in phases.items():
-            before()
-            os.sched_setaffinity(0, cores)
-            start, start_cpu = time.perf_counter(), time.process_time()
-            run()
-            wall[name] = min(wall[name], time.perf_counter() - start)
-            cpu[name] = min(cpu[name], time.process_time() - start_cpu)
-    return wall, cpu
+        shutil.rmtree(out, ignore_errors=True)
+        out.mkdir()
+        timed = one_shard_costs(SMALL_SPLIT_DATASET, small_refs[:16], out, compression)
+        if not costs or timed["worker"] + timed["writer"] < costs["worker"] + costs["writer"]:
+            costs = timed
+    os.sched_setaffinity(0, all_cores)
+    return costs, min(pool_start_ms() for _ in range(repeats))
+
+
+def stage_figures(dataset: str, refs: list, out: Path, compression: str,
+                  repeats: int) -> tuple[dict[str, float], dict[str, float]]:
+    """The stage breakdown on one core with and without chunk checksums, taking turns; each keeps its best."""
+    all_cores = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {min(all_cores)})
+    stages: dict[str, float] = {}
+    unchecked: dict[str, float] = {}
+    for _ in range(repeats):
+        for checksum, best_stages in ((True, stages), (False, unchecked)):
+            shutil.rmtree(out, ignore_errors=True)
+            out.mkdir()
+            timed = stage_breakdown(dataset, refs, out, compression, checksum)
+            if not best_stages or writer_ms(timed) < writer_ms(best_stages):
+                best_stages.update(timed)
+    os.sched_setaffinity(0, all_cores)
+    return stages, unchecked
+
+
+def collect(dataset: str, samples: int, repeats: int, small_samples: int, timings: dict[str, Timings],
+            controls: list[float], small_costs: dict[str, float], start_ms: float, stages: dict[str, float],
+            unchecked: dict[str, float], hashes: ShardHashes, load: Load) -> dict:
+    """Every figure of the run, as the JSON file holds them."""
+    best = {name: timing.best for name, timing in timings.items()}
+    best_cpu = {name: timing.best_cpu for name, timing in timings.items()}
+    decode_s = best["decode"]
+    return {
+        "dataset": dataset, "frame": list(FRAME_SIZES[dataset]), "samples": samples, "repeats": repeats,
+        "cores": len(os.sched_getaffinity(0)), "load_average_1min": [load.start, os.getloadavg()[0]],
+        "decode_ms_per_sample": 1000 * decode_s / samples,
+        "convert_ms_per_sample_1_core": 1000 * best["convert1_core"] / samples,
+        "convert_over_decode": best["convert1_core"] / decode_s,
+        "cpu_decode_ms_per_sample": 1000 * best_cpu["decode"] / samples,
+        "cpu_convert_ms_per_sample": 1000 * best_cpu["convert1_core"] / samples,
+        "cpu_convert_over_decode": best_cpu["convert1_core"] / best_cpu["decode"],
+        "convert_1_worker_s": best["convert1"], "convert_2_workers_s": best["convert2"],
+        "speedup_2_over_1": best["convert1"] / best["convert2"],
+        "small_split": {"dataset": SMALL_SPLIT_DATASET, "samples": small_samples,
+                        "shards": hashes.figures()["one shard"]["shards"],
+                        "convert_1_worker_s": best["small1"], "convert_2_workers_s": best["small2"],
+                        "speedup_2_over_1": best["small1"] / best["small2"],
+                        "step_ms": small_costs, "pool_start_ms": start_ms,
+                        "ceiling_2_idle_cores": one_shard_ceiling(small_costs, small_samples),
+                        "bound_2_idle_cores_with_start_and_end": one_shard_ceiling(
+                            small_costs, small_samples, start_ms + small_costs["worker"] / 2)},
+        "byte_identical_across_workers": all(hashes.identical(layout) for layout in hashes.runs),
+        "shard_hashes_compared": hashes.figures(),
+        "stages_ms_per_sample": stages,
+        "stages_ms_per_sample_without_checksum": unchecked,
+        "writer_over_decode": writer_ms(stages) / (1000 * decode_s / samples),
+        "checksum_writer_ratio": writer_ms(stages) / writer_ms(unchecked),
+        "control_speedup_2_busy_processes": controls,
+    }
+
+
+def report(figures: dict, hashes: ShardHashes, load: Load) -> None:
+    """Print the figures, one line each."""
+    dataset, samples, small = figures["dataset"], figures["samples"], figures["small_split"]
+    costs, stages, unchecked = small["step_ms"], figures["stages_ms_per_sample"], \
+        figures["stages_ms_per_sample_without_checksum"]
+    height, width = figures["frame"]
+    controls = figures["control_speedup_2_busy_processes"]
+    click.echo(f"{dataset} {width}x{height}, {samples} samples, best of {figures['repeats']} interleaved rounds; "
+               f"{load.note()}")
+    click.echo(f"decode only (1 core)      {figures['decode_ms_per_sample']:8.1f} ms/sample")
+    click.echo(f"convert, 1 worker (1 core){figures['convert_ms_per_sample_1_core']:8.1f} ms/sample")
+    click.echo(f"convert / decode          {figures['convert_over_decode']:8.2f}x   "
+               f"(target <= {TARGET_CONVERT_OVER_DECODE}x)")
+    click.echo(f"CPU time: decode {figures['cpu_decode_ms_per_sample']:.1f}, convert "
+               f"{figures['cpu_convert_ms_per_sample']:.1f} ms/sample: {figures['cpu_convert_over_decode']:.2f}x "
+               "(immune to other load)")
+    click.echo(f"convert, 1 worker         {figures['convert_1_worker_s']:8.2f} s")
+    click.echo(f"convert, 2 workers        {figures['convert_2_workers_s']:8.2f} s")
+    click.echo(f"speed-up 2 over 1         {figures['speedup_2_over_1']:8.2f}x   "
+               f"(target >= {TARGET_SPEEDUP_2_WORKERS}x)")
+    click.echo(f"one shard ({small['samples']} {SMALL_SPLIT_DATASET} frames): "
+               f"1 worker {small['convert_1_worker_s']:.2f} s, "
+               f"2 workers {small['convert_2_workers_s']:.2f} s: {small['speedup_2_over_1']:.2f}x   "
+               f"(target >= {TARGET_SPEEDUP_2_WORKERS}x)")
+    click.echo(f"  steps, 1 core (ms/sample): worker {costs['worker']:.1f} (convert, encode, hand over), "
+               f"writer {costs['writer']:.1f} (receive, place chunks), 1 process "
+               f"{costs['one_process']:.1f}, close {costs['close_per_sample']:.1f}")
+    click.echo(f"  ceiling on 2 idle cores from those steps: {small['ceiling_2_idle_cores']:.2f}x; with the pool's "
+               f"start ({small['pool_start_ms']:.0f} ms) and the last sample alone: "
+               f"{small['bound_2_idle_cores_with_start_and_end']:.2f}x")
+    click.echo("shards byte-identical across worker counts:")
+    for layout in hashes.runs:
+        click.echo(f"  {hashes.describe(layout)}")
+    click.echo(f"control: 2 busy processes {min(controls):.2f}-{max(controls):.2f}x faster than 1 over the "
+               "rounds (the best any 2 workers could do then)")
+    click.echo("stages, 1 core (ms/sample): " + ", ".join(f"{k} {v:.1f}" for k, v in stages.items()))
+    click.echo(f"floor: writing alone (write + close) is {figures['writer_over_decode']:.2f}x decode, so "
+               f"convert / decode >= {1 + figures['writer_over_decode']:.2f}x before edge and other derived maps")
+    added = writer_ms(stages) - writer_ms(unchecked)
+    click.echo(f"checksum cost: the writer takes {writer_ms(stages):.1f} ms/sample with chunk checksums, "
+               f"{writer_ms(unchecked):.1f} without: {figures['checksum_writer_ratio']:.3f}x "
+               f"(+{added:.1f} ms/sample, {added / figures['convert_ms_per_sample_1_core']:+.1%} "
+               "of a 1-core conversion)")
 
 
 @click.command()
@@ -273,148 +410,27 @@ def interleaved_best(repeats: int, phases: dict[str, tuple[set[int], Callable[[]
               help="Also write the figures as JSON.")
 def main(dataset: str, samples: int, repeats: int, compression: str, small_samples: int,
          json_path: Path | None) -> None:
-    """Measure and print the conversion figures."""
-    from dedge_data.synthetic import write_tree
-
+    """Measure and print the conversion figures; exit 1 when worker counts wrote different shards."""
     cv2.setNumThreads(1)
-    load_before = os.getloadavg()[0]
-    all_cores = os.sched_getaffinity(0)
-    one_core = {min(all_cores)}
+    load = Load()
+    hashes = ShardHashes()
     with tempfile.TemporaryDirectory(prefix="bench-convert-") as tmp:
-        tmp_path = Path(tmp)
-        root = write_tree(dataset, tmp_path / "raw", n=samples, seed=0, size=FRAME_SIZES[dataset],
-                          splits=[SYNTH_SPLITS[dataset]], progress=False)
-        refs = registry.get(dataset).enumerate(root, SPLITS[dataset])
-        assert len(refs) == samples, f"expected {samples} samples, found {len(refs)}"
-        out = tmp_path / "out"
-
-        def fresh() -> None:
-            shutil.rmtree(out, ignore_errors=True)
-
-        shard_hashes: dict[str, set[tuple]] = {}
-
-        def converter_run(name: str, data: str, tree: Path, options: ConvertOptions) -> Callable[[], None]:
-            def run() -> None:
-                run_conversion(data, tree, out, SPLITS[data], options=options)
-                hashes = tuple((s.file, s.sha256) for s in Manifest.load(out).shards)
-                shard_hashes.setdefault(name, set()).add(hashes)
-            return run
-
-        def convert(workers: int) -> Callable[[], None]:
-            options = ConvertOptions(workers=workers, shard_size=max(1, samples // (2 * SHARDS_PER_WORKER)),
-                                     compression=compression, progress=False)
-            return converter_run("convert", dataset, root, options)
-
-        small_root = write_tree(SMALL_SPLIT_DATASET, tmp_path / "raw-small", n=small_samples, seed=1,
-                                size=FRAME_SIZES[SMALL_SPLIT_DATASET], splits=[SYNTH_SPLITS[SMALL_SPLIT_DATASET]],
-                                progress=False)
-
-        def convert_small(workers: int) -> Callable[[], None]:
-            options = ConvertOptions(workers=workers, compression=compression, progress=False)
-            return converter_run("small", SMALL_SPLIT_DATASET, small_root, options)
-
-        controls: list[float] = []  # measured in every round: the load from elsewhere varies
-        best, best_cpu = interleaved_best(repeats, {
-            "control": (all_cores, lambda: controls.append(control_speedup())),
-            "decode": (one_core, lambda: decode_files(dataset, refs)),
-            "convert1_core": (one_core, convert(1)),
-            "convert1": (all_cores, convert(1)),
-            "convert2": (all_cores, convert(2)),
-            "small1": (all_cores, convert_small(1)),
-            "small2": (all_cores, convert_small(2)),
-        }, before=fresh)
-        for name, variants in shard_hashes.items():  # every worker count wrote the same bytes
-            assert len(variants) == 1, f"{name}: shards differ between worker counts"
+        out = Path(tmp) / "out"
+        root, small_root, refs = write_trees(Path(tmp), dataset, samples, small_samples)
+        timings, controls = timed_conversions(dataset, root, small_root, refs, out, compression, repeats, hashes)
         written = len(Manifest.load(out).samples)
-        assert written == small_samples, f"the last conversion wrote {written} of {small_samples} samples"
-        os.sched_setaffinity(0, one_core)
-        small_refs = registry.get(SMALL_SPLIT_DATASET).enumerate(small_root, SPLITS[SMALL_SPLIT_DATASET])
-        small_costs: dict[str, float] = {}
-        for _ in range(repeats):
-            fresh()
-            out.mkdir()
-            timed = one_shard_costs(SMALL_SPLIT_DATASET, small_refs[:16], out, compression)
-            if not small_costs or timed["worker"] + timed["writer"] < small_costs["worker"] + small_costs["writer"]:
-                small_costs = timed
-        os.sched_setaffinity(0, all_cores)
-        start_ms = min(pool_start_ms() for _ in range(repeats))
-        os.sched_setaffinity(0, one_core)
-        stages, unchecked = {}, {}
-        for _ in range(repeats):   # with and without the checksum take turns; each keeps its best
-            for checksum, best_stages in ((True, stages), (False, unchecked)):
-                fresh()
-                out.mkdir()
-                timed = stage_breakdown(dataset, refs, out, compression, checksum)
-                if not best_stages or writer_ms(timed) < writer_ms(best_stages):
-                    best_stages.update(timed)
-        os.sched_setaffinity(0, all_cores)
-    decode_s, convert1_s = best["decode"], best["convert1_core"]
-    convert1_free_s, convert2_s = best["convert1"], best["convert2"]
-
-    figures = {
-        "dataset": dataset, "frame": list(FRAME_SIZES[dataset]), "samples": samples, "repeats": repeats,
-        "cores": len(all_cores), "load_average_1min": [load_before, os.getloadavg()[0]],
-        "decode_ms_per_sample": 1000 * decode_s / samples,
-        "convert_ms_per_sample_1_core": 1000 * convert1_s / samples,
-        "convert_over_decode": convert1_s / decode_s,
-        "cpu_decode_ms_per_sample": 1000 * best_cpu["decode"] / samples,
-        "cpu_convert_ms_per_sample": 1000 * best_cpu["convert1_core"] / samples,
-        "cpu_convert_over_decode": best_cpu["convert1_core"] / best_cpu["decode"],
-        "convert_1_worker_s": convert1_free_s, "convert_2_workers_s": convert2_s,
-        "speedup_2_over_1": convert1_free_s / convert2_s,
-        "small_split": {"dataset": SMALL_SPLIT_DATASET, "samples": small_samples, "shards": 1,
-                        "convert_1_worker_s": best["small1"], "convert_2_workers_s": best["small2"],
-                        "speedup_2_over_1": best["small1"] / best["small2"],
-                        "step_ms": small_costs,
-                        "pool_start_ms": start_ms,
-                        "ceiling_2_idle_cores": one_shard_ceiling(small_costs, small_samples),
-                        "bound_2_idle_cores_with_start_and_end": one_shard_ceiling(
-                            small_costs, small_samples, start_ms + small_costs["worker"] / 2)},
-        "byte_identical_across_workers": True,
-        "stages_ms_per_sample": stages,
-        "stages_ms_per_sample_without_checksum": unchecked,
-        "writer_over_decode": writer_ms(stages) / (1000 * decode_s / samples),
-        "checksum_writer_ratio": writer_ms(stages) / writer_ms(unchecked),
-        "control_speedup_2_busy_processes": controls,
-    }
-    click.echo(f"{dataset} {FRAME_SIZES[dataset][1]}x{FRAME_SIZES[dataset][0]}, {samples} samples, "
-               f"best of {repeats}, {len(all_cores)} core(s) visible, load average "
-               f"{figures['load_average_1min'][0]:.1f} -> {figures['load_average_1min'][1]:.1f}")
-    click.echo(f"decode only (1 core)      {figures['decode_ms_per_sample']:8.1f} ms/sample")
-    click.echo(f"convert, 1 worker (1 core){figures['convert_ms_per_sample_1_core']:8.1f} ms/sample")
-    click.echo(f"convert / decode          {figures['convert_over_decode']:8.2f}x   "
-               f"(target <= {TARGET_CONVERT_OVER_DECODE}x)")
-    click.echo(f"CPU time: decode {figures['cpu_decode_ms_per_sample']:.1f}, convert "
-               f"{figures['cpu_convert_ms_per_sample']:.1f} ms/sample: {figures['cpu_convert_over_decode']:.2f}x "
-               "(immune to other load)")
-    click.echo(f"convert, 1 worker         {convert1_free_s:8.2f} s")
-    click.echo(f"convert, 2 workers        {convert2_s:8.2f} s")
-    click.echo(f"speed-up 2 over 1         {figures['speedup_2_over_1']:8.2f}x   "
-               f"(target >= {TARGET_SPEEDUP_2_WORKERS}x)")
-    small = figures["small_split"]
-    click.echo(f"one shard ({small_samples} {SMALL_SPLIT_DATASET} frames): 1 worker {small['convert_1_worker_s']:.2f} s, "
-               f"2 workers {small['convert_2_workers_s']:.2f} s: {small['speedup_2_over_1']:.2f}x   "
-               f"(target >= {TARGET_SPEEDUP_2_WORKERS}x)")
-    click.echo(f"  steps, 1 core (ms/sample): worker {small_costs['worker']:.1f} (convert, encode, hand over), "
-               f"writer {small_costs['writer']:.1f} (receive, place chunks), 1 process "
-               f"{small_costs['one_process']:.1f}, close {small_costs['close_per_sample']:.1f}")
-    click.echo(f"  ceiling on 2 idle cores from those steps: {small['ceiling_2_idle_cores']:.2f}x; with the pool's "
-               f"start ({start_ms:.0f} ms) and the last sample alone: "
-               f"{small['bound_2_idle_cores_with_start_and_end']:.2f}x")
-    click.echo("shards byte-identical for 1 and 2 workers, many shards and one shard: yes (sha256 checked)")
-    click.echo(f"control: 2 busy processes {min(controls):.2f}-{max(controls):.2f}x faster than 1 over the "
-               "rounds (the best any 2 workers could do then)")
-    click.echo("stages, 1 core (ms/sample): " + ", ".join(f"{k} {v:.1f}" for k, v in stages.items()))
-    click.echo(f"floor: writing alone (write + close) is {figures['writer_over_decode']:.2f}x decode, so "
-               f"convert / decode >= {1 + figures['writer_over_decode']:.2f}x before edge and other derived maps")
-    click.echo(f"checksum cost: the writer takes {writer_ms(stages):.1f} ms/sample with chunk checksums, "
-               f"{writer_ms(unchecked):.1f} without: {figures['checksum_writer_ratio']:.3f}x "
-               f"(+{writer_ms(stages) - writer_ms(unchecked):.1f} ms/sample, "
-               f"{(writer_ms(stages) - writer_ms(unchecked)) / figures['convert_ms_per_sample_1_core']:+.1%} "
-               "of a 1-core conversion)")
+        if written != small_samples:
+            raise click.ClickException(f"{out}: the last conversion wrote {written} of {small_samples} samples")
+        small_costs, start_ms = step_figures(small_root, out, compression, repeats)
+        stages, unchecked = stage_figures(dataset, refs, out, compression, repeats)
+    figures = collect(dataset, samples, repeats, small_samples, timings, controls, small_costs, start_ms,
+                      stages, unchecked, hashes, load)
+    report(figures, hashes, load)
     if json_path is not None:
         json_path.write_text(json.dumps(figures, indent=1) + "\n", encoding="utf-8")
+    if not figures["byte_identical_across_workers"]:
+        raise SystemExit(1)
 
 
 if __name__ == "__main__":
-    main()
+    main(prog_name=f"python -m {__spec__.name}")

@@ -10,31 +10,31 @@ Baselines, each checked to give the same counts:
 
 * "plain": what a careful user would write: ``skimage.morphology.thin`` and a maximum matching
   from scratch per threshold (all pairs within the tolerance from a k-d tree, one
-  ``scipy.sparse.csgraph.maximum_flow``), timed on ``--baseline-thresholds`` thresholds spread over
-  the sweep and projected to all of them;
+  ``scipy.sparse.csgraph.maximum_flow``), timed on ``--baseline-thresholds`` thresholds spread
+  evenly over the sweep. Fewer than ``--thresholds`` (the default: 5 of 99, since the whole sweep
+  takes minutes) gives a *projection* of the whole sweep (the mean per timed threshold x 99), and
+  the output says so; ``--baseline-thresholds 99`` measures it;
 * "exact": the exact solution of BSDS's own objective by ``linear_sum_assignment``
-  (tests/helpers/bsds_reference.py) on a small crop, per threshold, next to boundary_counts on it;
+  (reference_impls/bsds_matching.py) on a small crop, per threshold, next to boundary_counts on it;
 * ``--pyedgeeval``: pyEdgeEval's ``correspond_pixels`` (the BSDS C++ matcher) on the full frame at
   two thresholds, when it is installed.
 
-    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/edge_eval.py [--repeats 3] [--baseline-thresholds 5]
+A baseline whose counts differ from boundary_counts' stops the script (exit 2), saying where.
+
+    OMP_NUM_THREADS=1 .venv/bin/python -m benchmarks.edge_eval [--repeats 3] [--baseline-thresholds 5]
         [--max-dist 0.0075] [--pyedgeeval]
 """
 
 from __future__ import annotations
 
-import os
-import sys
-from pathlib import Path
+from benchmarks.timing import Load, one_thread_per_library
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")  # before numpy: the one-core figure
-# Run as a script, this file's folder comes first on sys.path and its name would shadow the package.
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
-sys.path.insert(0, str(_HERE.parent))   # the repository, for tests.helpers.bsds_reference
+if __name__ == "__main__":   # run as a program: before numpy, the one-core figure
+    one_thread_per_library(("OMP_NUM_THREADS",))
 
 import argparse  # noqa: E402
 import statistics  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 
 import cv2  # noqa: E402
@@ -46,8 +46,9 @@ from skimage.morphology import thin as skimage_thin  # noqa: E402
 
 from dedge_data.synthetic import make_scene  # noqa: E402
 from labelgen import depth_edges  # noqa: E402
-from labelgen.bsds import boundary_counts, bsds_thresholds, tolerance_px  # noqa: E402
+from labelgen.bsds import BoundaryCounts, boundary_counts, bsds_thresholds, tolerance_px  # noqa: E402
 from labelgen.thinning import thin  # noqa: E402
+from reference_impls.bsds_matching import bsds_objective_matching  # noqa: E402
 
 FRAME = (1024, 2048)
 CROP = (40, 60)          # the small map of the exact baseline
@@ -104,33 +105,28 @@ def timed(function, *args, **kwargs):
     return result, time.perf_counter() - wall, time.process_time() - cpu
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--thresholds", type=int, default=99)
-    parser.add_argument("--baseline-thresholds", type=int, default=5)
-    parser.add_argument("--max-dist", type=float, default=0.0075)
-    parser.add_argument("--pyedgeeval", action="store_true", help="also time pyEdgeEval's correspond_pixels")
-    args = parser.parse_args()
+class CountsDiffer(Exception):
+    """A baseline found other counts than boundary_counts at a threshold."""
 
-    prob, reference = make_frame()
-    levels = bsds_thresholds(args.thresholds)
-    radius = tolerance_px(FRAME, args.max_dist)
-    known = reference != 255
-    print(f"frame {FRAME[0]}x{FRAME[1]}: {int((reference == 1).sum())} reference pixels, "
-          f"{(prob >= 0.01).mean():.0%} of pixels >= 0.01, tolerance {radius:.1f} px, {args.thresholds} thresholds")
 
+def time_ours(prob: np.ndarray, reference: np.ndarray, args: argparse.Namespace) -> tuple[BoundaryCounts, float]:
+    """boundary_counts over the whole sweep, ``--repeats`` times; prints the median and its thinning."""
     runs = [timed(boundary_counts, prob, reference, max_dist=args.max_dist, thresholds=args.thresholds)
             for _ in range(args.repeats)]
-    counts = runs[0][0]
     wall = statistics.median(r[1] for r in runs)
     cpu = statistics.median(r[2] for r in runs)
+    levels = bsds_thresholds(args.thresholds)
     _, thin_wall, _ = timed(lambda: [thin(prob >= level) for level in levels])
-    print(f"labelgen.bsds.boundary_counts: median {wall:.2f} s wall, {cpu:.2f} s CPU "
-          f"({1000 * wall / args.thresholds:.0f} ms per threshold; fastest {min(r[1] for r in runs):.2f} s); "
-          f"its thinning alone {thin_wall:.2f} s")
+    print(f"labelgen.bsds.boundary_counts, all {args.thresholds} thresholds: median of {args.repeats} {wall:.2f} s "
+          f"wall, {cpu:.2f} s CPU ({1000 * wall / args.thresholds:.0f} ms per threshold; fastest "
+          f"{min(r[1] for r in runs):.2f} s); its thinning alone {thin_wall:.2f} s")
+    return runs[0][0], wall
 
-    picks = np.unique(np.linspace(0, args.thresholds - 1, args.baseline_thresholds).round().astype(int))
+
+def plain_baseline(prob, reference, counts, picks, radius: float, ours_s: float, args) -> None:
+    """The plain baseline at ``picks``; its time over the whole sweep is measured only when
+    ``picks`` is the whole sweep, else projected, and the line says which."""
+    levels, known = bsds_thresholds(args.thresholds), reference != 255
     thin_s = match_s = 0.0
     for i in picks:
         thinned, seconds, _ = timed(skimage_thin, prob >= levels[i])
@@ -138,15 +134,25 @@ def main() -> None:
         predicted = thinned & known
         matched, seconds, _ = timed(plain_matching, predicted, reference == 1, radius)
         match_s += seconds
-        assert matched == counts.matched[i] and predicted.sum() == counts.predicted[i], levels[i]
+        if matched != counts.matched[i] or predicted.sum() != counts.predicted[i]:
+            raise CountsDiffer(f"plain baseline at t={levels[i]:.3f}: {matched} matched, {int(predicted.sum())} "
+                               f"predicted; boundary_counts {counts.matched[i]}, {counts.predicted[i]}")
     per = (thin_s + match_s) / len(picks)
-    print(f"plain baseline (skimage thin + a matching from scratch), {len(picks)} thresholds: "
-          f"{1000 * per:.0f} ms per threshold ({1000 * thin_s / len(picks):.0f} thin + "
-          f"{1000 * match_s / len(picks):.0f} match), {per * args.thresholds:.1f} s projected to "
-          f"{args.thresholds}; counts equal; speed-up {per * args.thresholds / wall:.1f}x")
+    total = per * args.thresholds
+    head = (f"plain baseline (skimage thin + a matching from scratch): {1000 * per:.0f} ms per threshold "
+            f"({1000 * thin_s / len(picks):.0f} thin + {1000 * match_s / len(picks):.0f} match), counts equal; ")
+    if len(picks) == args.thresholds:
+        print(head + f"all {args.thresholds} thresholds measured: {thin_s + match_s:.1f} s, "
+              f"speed-up {(thin_s + match_s) / ours_s:.1f}x (measured)")
+    else:
+        print(head + f"timed at {len(picks)} of the {args.thresholds} thresholds (evenly spaced), so "
+              f"{args.thresholds} x {1000 * per:.0f} ms = {total:.1f} s is a PROJECTION, and so is the speed-up "
+              f"{total / ours_s:.1f}x (--baseline-thresholds {args.thresholds} measures it)")
 
-    from tests.helpers.bsds_reference import bsds_objective_matching
 
+def exact_baseline(prob, reference, picks, args) -> None:
+    """The exact BSDS objective (linear_sum_assignment) on the busiest small crop, at ``picks``."""
+    levels = bsds_thresholds(args.thresholds)
     window = busiest_window(reference == 1, CROP)
     small_prob, small_reference = prob[window], reference[window]
     small_radius = tolerance_px(small_prob.shape, 0.05)
@@ -156,25 +162,59 @@ def main() -> None:
         predicted = thin(small_prob >= levels[i]) & (small_reference != 255)
         (matched, _), seconds, _ = timed(bsds_objective_matching, predicted, small_reference == 1, small_radius)
         exact_s += seconds
-        assert matched == small.matched[i], levels[i]
+        if matched != small.matched[i]:
+            raise CountsDiffer(f"exact baseline at t={levels[i]:.3f}: {matched} matched, "
+                               f"boundary_counts {small.matched[i]}")
     print(f"exact baseline (linear_sum_assignment on BSDS's objective), {small_prob.shape[0]}x{small_prob.shape[1]} "
-          f"crop with {int((small_reference == 1).sum())} reference pixels, tolerance {small_radius:.1f} px: "
-          f"{1000 * exact_s / len(picks):.1f} ms per threshold against {1000 * ours_s / args.thresholds:.2f} ms "
-          f"for boundary_counts; counts equal")
+          f"crop with {int((small_reference == 1).sum())} reference pixels, tolerance {small_radius:.1f} px, "
+          f"{len(picks)} thresholds: {1000 * exact_s / len(picks):.1f} ms per threshold against "
+          f"{1000 * ours_s / args.thresholds:.2f} ms for boundary_counts (its whole sweep / {args.thresholds}); "
+          "counts equal")
 
+
+def pyedgeeval_check(prob, reference, counts, picks, args) -> None:
+    try:
+        from pyEdgeEval._lib import correspond_pixels
+    except ImportError:
+        print("pyEdgeEval: not installed")
+        return
+    levels, known = bsds_thresholds(args.thresholds), reference != 255
+    for i in picks[1:3]:
+        predicted = thin(prob >= levels[i]) & known
+        (m1, *_), seconds, _ = timed(correspond_pixels, predicted.astype(float),
+                                     (reference == 1).astype(float), max_dist=args.max_dist)
+        print(f"pyEdgeEval correspond_pixels at t={levels[i]:.2f}: {seconds:.1f} s, "
+              f"{int((m1 > 0).sum())} pairs (ours {counts.matched[i]})")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog=f"python -m {__spec__.name}", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repeats", type=int, default=3, help="timed runs of boundary_counts (median)")
+    parser.add_argument("--thresholds", type=int, default=99)
+    parser.add_argument("--baseline-thresholds", type=int, default=5,
+                        help="thresholds the plain and exact baselines are timed at (fewer than --thresholds: "
+                             "the plain baseline's whole sweep is projected, and said to be)")
+    parser.add_argument("--max-dist", type=float, default=0.0075)
+    parser.add_argument("--pyedgeeval", action="store_true", help="also time pyEdgeEval's correspond_pixels")
+    args = parser.parse_args(argv)
+    load = Load()
+    prob, reference = make_frame()
+    radius = tolerance_px(FRAME, args.max_dist)
+    print(f"frame {FRAME[0]}x{FRAME[1]}: {int((reference == 1).sum())} reference pixels, "
+          f"{(prob >= 0.01).mean():.0%} of pixels >= 0.01, tolerance {radius:.1f} px, {args.thresholds} thresholds")
+    counts, ours_s = time_ours(prob, reference, args)
+    picks = np.unique(np.linspace(0, args.thresholds - 1, args.baseline_thresholds).round().astype(int))
+    try:
+        plain_baseline(prob, reference, counts, picks, radius, ours_s, args)
+        exact_baseline(prob, reference, picks, args)
+    except CountsDiffer as differ:
+        print(f"COUNTS DIFFER: {differ}", file=sys.stderr)
+        return 2
     if args.pyedgeeval:
-        try:
-            from pyEdgeEval._lib import correspond_pixels
-        except ImportError:
-            print("pyEdgeEval: not installed")
-        else:
-            for i in picks[1:3]:
-                predicted = thin(prob >= levels[i]) & known
-                (m1, *_), seconds, _ = timed(correspond_pixels, predicted.astype(float),
-                                             (reference == 1).astype(float), max_dist=args.max_dist)
-                print(f"pyEdgeEval correspond_pixels at t={levels[i]:.2f}: {seconds:.1f} s, "
-                      f"{int((m1 > 0).sum())} pairs (ours {counts.matched[i]})")
+        pyedgeeval_check(prob, reference, counts, picks, args)
+    print(load.note())
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

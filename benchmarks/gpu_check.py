@@ -1,7 +1,7 @@
 """GPU check: what the trainer and the network cost on a CUDA GPU, measured in one command.
 
-    python benchmarks/gpu_check.py [--out gpu_check.json] [--iters 10] [--warmup 3] [--no-compile]
-    python benchmarks/gpu_check.py --cpu-smoke --out smoke.json      # tiny sizes on the CPU
+    python -m benchmarks.gpu_check [--out gpu_check.json] [--iters 10] [--warmup 3] [--no-compile]
+    python -m benchmarks.gpu_check --cpu-smoke --out smoke.json      # tiny sizes on the CPU
 
 On CUDA (the paper's sizes; under 8 minutes on one H100) it measures and prints:
 
@@ -35,9 +35,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))   # the repository, when run as a script
-
-from ablation import AblationPlan, make_shards  # noqa: E402  (this folder, sys.path[0] as a script)
+from benchmarks.ablation import AblationPlan, make_shards
 
 VARIANTS = ("psmnet", "dedge-agmnet")
 PAPER_SECONDS_PER_PAIR = {"psmnet": 0.41, "dedge-agmnet": 0.9}   # TITAN Xp, paper
@@ -187,7 +185,7 @@ def short_run(plan: CheckPlan, device: str, work: Path) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog=f"python -m {__spec__.name}", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("gpu_check.json"), help="JSON file of every figure")
     parser.add_argument("--iters", type=int, default=10, help="timed iterations per measurement")
     parser.add_argument("--warmup", type=int, default=3, help="untimed iterations first")

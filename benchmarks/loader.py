@@ -30,28 +30,23 @@ on disk (the files the raw loader reads, the whole raw tree, the shards). Loader
 interleaved rounds; timings share the CPU with whatever else runs, so compare numbers of one run
 only.
 
-    .venv/bin/python benchmarks/loader.py [--frames 12] [--crops 300] [--workdir DIR]
+    .venv/bin/python -m benchmarks.loader [--frames 12] [--crops 300] [--workdir DIR]
 """
 
 from __future__ import annotations
 
 import re
-import sys
 import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
-
-# Run as a script, this folder comes first on sys.path, and its benchmarks/labelgen.py would
-# shadow the labelgen package that `dedge convert` imports: keep the folder off the path.
-sys.path[:] = [entry for entry in sys.path
-               if Path(entry or ".").resolve() != Path(__file__).resolve().parent]
 
 import click
 import numpy as np
 import torch
 from PIL import Image
 
+from benchmarks.timing import Load
 from dedge_data.cli import main as dedge_main
 from dedge_data.shards import Manifest, ShardSet, ShardWriter
 from dedge_data.torch import ShardDataset
@@ -163,7 +158,8 @@ def time_crops(loaders: dict[str, Callable[[int], object]], count: int,
             make_crop(index)
     wall: dict[str, list[float]] = {name: [] for name in loaders}
     cpu: dict[str, list[float]] = {name: [] for name in loaders}
-    per_round = max(1, count // rounds)
+    rounds = min(rounds, count)   # fewer crops than rounds: one crop per round, none past the plan
+    per_round = count // rounds
     for round_number in range(rounds):
         for name, make_crop in loaders.items():
             for index in range(round_number * per_round, (round_number + 1) * per_round):
@@ -218,6 +214,7 @@ def without_checksum(shards: Path, out: Path) -> Path:
 @click.option("--seed", default=0, show_default=True, help="Seed of the crop positions.")
 def main(frames: int, crops: int, workdir: Path | None, seed: int) -> None:
     """Print crops/s of shards vs raw files, their ratio and the bytes of both forms."""
+    load = Load()
     with tempfile.TemporaryDirectory(prefix="dedge-loader-") as tmp:
         raw, shards = build(workdir or Path(tmp), frames)
         unchecked = without_checksum(shards, (workdir or Path(tmp)) / "shards-no-checksum")
@@ -279,7 +276,8 @@ def main(frames: int, crops: int, workdir: Path | None, seed: int) -> None:
         click.echo(f"bytes: raw files read {raw_read:,}; whole raw tree {raw_tree:,}; "
                    f"shards (all fields) {shard_bytes:,} = {shard_bytes / raw_read:.2f}x the "
                    f"files read, {shard_bytes / raw_tree:.2f}x the tree")
+        click.echo(load.note())
 
 
 if __name__ == "__main__":
-    main()
+    main(prog_name=f"python -m {__spec__.name}")

@@ -7,45 +7,39 @@ into one (centre, spread) per dataset and signal. The table is written as a Pyth
 ships with the package), or with ``--json`` as a file that ``dedge qa --calibration`` reads, e.g.
 measured on your own clean shards with ``--shards``.
 
-    .venv/bin/python benchmarks/qa_calibrate.py [--frames 24] [--seeds 100 101] [--sizes 96x192 128x256]
-        [--out dedge_data/qa/calibration_table.py] [--json FILE] [--shards FOLDER ...]
+    .venv/bin/python -m benchmarks.qa_calibrate [--frames 24] [--seeds 100 101] [--sizes 96x192 128x256]
+        [--out dedge_data/qa/calibration_table.py] [--json FILE] [--shards FOLDER ...] [--sgm-noise SIGMA]
 """
 
 from __future__ import annotations
 
-import os
+import argparse
+import pprint
 import sys
+import tempfile
+from pathlib import Path
 
-# Run as a script, this folder is sys.path[0], and benchmarks/labelgen.py would shadow the
-# labelgen package: look modules up from the project root instead.
-if sys.path and os.path.abspath(sys.path[0]) == os.path.dirname(os.path.abspath(__file__)):
-    sys.path[0] = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-import argparse  # noqa: E402
-import pprint  # noqa: E402
-import tempfile  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-from converters.pipeline import ConvertOptions, run_conversion  # noqa: E402
-from dedge_data import catalog  # noqa: E402
-from dedge_data.qa.calibration import measure, save_table, table_data  # noqa: E402
-from dedge_data.qa.scoring import raw_figures  # noqa: E402
-from dedge_data.synthetic import write_tree  # noqa: E402
+from converters.pipeline import ConvertOptions, run_conversion
+from dedge_data import catalog
+from dedge_data.qa.calibration import measure, save_table, table_data
+from dedge_data.qa.scoring import raw_figures
+from dedge_data.synthetic import write_tree
+from dedge_data.synthetic.sgm_errors import add_sgm_errors
 
 TABLE_MODULE = Path(__file__).resolve().parents[1] / "dedge_data" / "qa" / "calibration_table.py"
-# dataset -> (dedge synth split, dedge convert split): a labelled split of each
-LABELLED_SPLITS = {"sceneflow": ("TRAIN", "train"), "cityscapes": ("train", "train"),
-                   "kitti2015": ("training", "training"), "kitti2012": ("training", "training"),
-                   "vkitti2": ("train", "train"), "fallingthings": ("train", "train"),
-                   "tartanair": ("train", "train")}
+# the datasets of the built-in table, each measured on its train split (the catalog's)
+CALIBRATED = ("sceneflow", "cityscapes", "kitti2015", "kitti2012", "vkitti2", "fallingthings", "tartanair")
 DATASET_OPTIONS = {"kitti2012": {"edge_source": "none"}}
 
 
-def clean_shards(work: Path, dataset: str, seed: int, size: tuple[int, int], frames: int) -> Path:
-    synth_split, split = LABELLED_SPLITS[dataset]
+def clean_shards(work: Path, dataset: str, seed: int, size: tuple[int, int], frames: int,
+                 sgm_noise: float | None = None) -> Path:
+    split = catalog.facts(dataset).train_split
     tag = f"{dataset}-{seed}-{size[0]}x{size[1]}"
-    root = write_tree(dataset, work / f"raw-{tag}", n=frames, seed=seed, size=size, splits=[synth_split],
-                      progress=False)
+    root = write_tree(dataset, work / f"raw-{tag}", n=frames, seed=seed, size=size,
+                      splits=[catalog.facts(dataset).synthetic_split(split)], progress=False)
+    if sgm_noise is not None and dataset == "cityscapes":
+        add_sgm_errors(root, sgm_noise, seed)
     out = work / f"shards-{tag}"
     run_conversion(dataset, root, out, split, options=ConvertOptions(progress=False),
                    dataset_options=DATASET_OPTIONS.get(dataset, {}))
@@ -62,29 +56,31 @@ def module_text(data: dict, command: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog=f"python -m {__spec__.name}", description=__doc__.split("\n\n")[0])
     parser.add_argument("--frames", type=int, default=24, help="clean frames per tree")
     parser.add_argument("--seeds", type=int, nargs="+", default=[100, 101], help="tree seeds")
     parser.add_argument("--sizes", nargs="+", default=["96x192", "128x256"], help="frame sizes HxW")
-    parser.add_argument("--datasets", nargs="+", default=list(LABELLED_SPLITS), help="datasets to measure")
+    parser.add_argument("--datasets", nargs="+", default=list(CALIBRATED), help="datasets to measure")
     parser.add_argument("--shards", type=Path, nargs="+", default=None,
                         help="measure these clean shard folders instead of synthetic trees")
+    parser.add_argument("--sgm-noise", type=float, default=None, metavar="SIGMA",
+                        help="Cityscapes disparity with SGM-like errors, as qa_faults --sgm-noise (default: exact)")
     parser.add_argument("--out", type=Path, default=TABLE_MODULE, help="Python module to write")
     parser.add_argument("--json", type=Path, default=None, help="write a JSON table here instead")
     args = parser.parse_args(argv)
-    unknown = sorted(set(args.datasets) - set(LABELLED_SPLITS))
+    unknown = sorted(set(args.datasets) - set(CALIBRATED))
     if unknown:
-        parser.error(f"unknown dataset(s) {unknown}; choose from {sorted(LABELLED_SPLITS)}")
+        parser.error(f"unknown dataset(s) {unknown}; choose from {sorted(CALIBRATED)}")
     samples = []
     with tempfile.TemporaryDirectory(prefix="qa-calibrate-") as temp:
         folders = args.shards or [clean_shards(Path(temp), dataset, seed, tuple(int(v) for v in size.split("x")),
-                                               args.frames)
+                                               args.frames, args.sgm_noise)
                                   for dataset in args.datasets if dataset in catalog.NAMES
                                   for seed in args.seeds for size in args.sizes]
         for folder in folders:
             samples += [(f.dataset, f.signals) for f in raw_figures(folder)]
     table = measure(samples)
-    command = "benchmarks/qa_calibrate.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    command = "python -m benchmarks.qa_calibrate " + " ".join(argv if argv is not None else sys.argv[1:])
     if args.json:
         save_table(args.json, table, {"command": command.strip(), "samples": len(samples)})
         print(f"{args.json}: {len(samples)} clean sample(s), {len(table) - 1} dataset(s)")

@@ -14,36 +14,32 @@ carry it. Each tree is converted with the real converter and scored like ``dedge
 * how many frames without a fault are flagged (suspicion >= the threshold), and which signal
   named each fault.
 
-    .venv/bin/python benchmarks/qa_faults.py [--quick] [--seeds 0 1] [--size 128x256] [--group 12]
-        [--faulty 3] [--work DIR] [--json FILE]
+    .venv/bin/python -m benchmarks.qa_faults [--quick] [--seeds 0 1] [--size 128x256] [--group 12]
+        [--faulty 3] [--sgm-noise SIGMA] [--calibration TABLE.json] [--work DIR] [--json FILE]
 
 ``--quick`` is one seed, groups of 8 with 2 faulty frames, 96 x 192 frames (a few minutes).
 """
 
 from __future__ import annotations
 
-import os
+import argparse
+import json
 import sys
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
 
-# Run as a script, this folder is sys.path[0], and benchmarks/labelgen.py would shadow the
-# labelgen package: look modules up from the project root instead.
-if sys.path and os.path.abspath(sys.path[0]) == os.path.dirname(os.path.abspath(__file__)):
-    sys.path[0] = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+import numpy as np
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from collections import Counter  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from converters.pipeline import ConvertOptions, run_conversion  # noqa: E402
-from dedge_data.qa.scoring import score_folder  # noqa: E402
-from dedge_data.qa.suspicion import FLAG_THRESHOLD, SampleFigures  # noqa: E402
-from dedge_data.shards.merge import merge  # noqa: E402
-from dedge_data.synthetic.faults import DATASETS, FAULTS, RAW_SPLITS, PlantedFrame, write_fault_tree  # noqa: E402
+from converters.pipeline import ConvertOptions, run_conversion
+from dedge_data import catalog
+from dedge_data.qa.calibration import load_table
+from dedge_data.qa.scoring import score_folder
+from dedge_data.qa.suspicion import FLAG_THRESHOLD, SampleFigures
+from dedge_data.shards.merge import merge
+from dedge_data.synthetic.faults import DATASETS, FAULTS, PlantedFrame, write_fault_tree
+from dedge_data.synthetic.sgm_errors import add_sgm_errors
 
 TITLES = {"sceneflow": "SceneFlow", "cityscapes": "Cityscapes", "kitti2015": "KITTI 2015"}
 FAULT_TITLES = {
@@ -81,8 +77,10 @@ def precision_at_k(positives: list[float], negatives: list[float]) -> float:
 def build(dataset: str, seed: int, work: Path, args: argparse.Namespace) -> tuple[Path, list[PlantedFrame]]:
     root, frames = write_fault_tree(dataset, work / f"raw-{dataset}-{seed}", seed, args.size,
                                     group=args.group, faulty=args.faulty)
+    if args.sgm_noise is not None and dataset == "cityscapes":
+        add_sgm_errors(root, args.sgm_noise, seed)
     out = work / f"shards-{dataset}-{seed}"
-    run_conversion(dataset, root, out, RAW_SPLITS[dataset][1], options=ConvertOptions(progress=False))
+    run_conversion(dataset, root, out, catalog.facts(dataset).train_split, options=ConvertOptions(progress=False))
     return out, frames
 
 
@@ -95,13 +93,19 @@ def table(rows: dict[str, dict[str, tuple[float, float]]]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    """The options, with --quick or the full run's defaults filled in and --size as (H, W)."""
+    parser = argparse.ArgumentParser(prog=f"python -m {__spec__.name}", description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="one seed, groups of 8 (2 faulty), 96 x 192 frames")
     parser.add_argument("--seeds", type=int, nargs="+", default=None, help="tree seeds (default 0 1)")
     parser.add_argument("--size", default=None, help="frame size HxW (default 128x256)")
     parser.add_argument("--group", type=int, default=None, help="frames per group (default 12)")
     parser.add_argument("--faulty", type=int, default=None, help="faulty frames per fault group (default 3)")
+    parser.add_argument("--sgm-noise", type=float, default=None, metavar="SIGMA",
+                        help="add SGM-like errors to every Cityscapes disparity (2 px fattening, noise of SIGMA px, "
+                             "1 %% speckle; dedge_data/synthetic/sgm_errors.py); default: exact disparity")
+    parser.add_argument("--calibration", type=Path, default=None, metavar="TABLE.json",
+                        help="score with this table (python -m benchmarks.qa_calibrate --json), not the built-in one")
     parser.add_argument("--work", type=Path, default=None, help="folder for the trees and shards (default: temp)")
     parser.add_argument("--json", type=Path, default=None, help="also write every figure to this file")
     args = parser.parse_args(argv)
@@ -111,6 +115,12 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, name) is None:
             setattr(args, name, value)
     args.size = tuple(int(v) for v in args.size.lower().split("x"))
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    calibration = load_table(args.calibration) if args.calibration else None
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="qa-faults-") as temp:
         work = args.work or Path(temp)
@@ -122,12 +132,12 @@ def main(argv: list[str] | None = None) -> int:
             for dataset in DATASETS:
                 folder, frames = build(dataset, seed, work, args)
                 folders[dataset, seed] = folder
-                for sample in score_folder(folder):
+                for sample in score_folder(folder, table=calibration):
                     scores[f"{seed}:{sample.key}"] = sample
                 truth.update({f"{seed}:{frame.key}": frame.fault for frame in frames})
         merged = work / "merged"
         merge(merged, [folders[d, args.seeds[0]] for d in DATASETS])
-        merged_scores = score_folder(merged)
+        merged_scores = score_folder(merged, table=calibration)
         merged_truth = {key.split(":", 1)[1]: fault for key, fault in truth.items()
                         if key.startswith(f"{args.seeds[0]}:")}
     rows: dict[str, dict[str, tuple[float, float]]] = {}
@@ -146,7 +156,8 @@ def main(argv: list[str] | None = None) -> int:
     positives = [s.suspicion for s in merged_scores if merged_truth[s.key] is not None]
     negatives = [s.suspicion for s in merged_scores if merged_truth[s.key] is None]
     print(f"qa_faults: seeds {args.seeds}, {args.size[0]}x{args.size[1]} frames, groups of {args.group} "
-          f"({args.faulty} faulty per fault group), {len(truth)} frames, {time.perf_counter() - started:.0f} s")
+          f"({args.faulty} faulty per fault group), {len(truth)} frames, {time.perf_counter() - started:.0f} s"
+          + ("" if args.sgm_noise is None else f", Cityscapes with SGM-like errors (sigma {args.sgm_noise:g} px)"))
     print("\nAUROC (precision@k) per dataset and fault:\n")
     print(table(rows))
     print(f"\nmerged folder (seed {args.seeds[0]}, {len(merged_scores)} samples, {len(positives)} faulty): "

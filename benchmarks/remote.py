@@ -14,7 +14,7 @@ unpaged (version 2), and uploaded straight to the server; then, for each layout 
 - ``per crop`` and ``crops/s``: over ``--crops`` random crops of all samples with the shard
   kept open (the page buffer, 4 pages, serving what it holds).
 
-    .venv/bin/python benchmarks/remote.py [--samples 16] [--crops 40] [--latency-ms 20]
+    .venv/bin/python -m benchmarks.remote [--samples 16] [--crops 40] [--latency-ms 20]
 """
 
 from __future__ import annotations
@@ -22,23 +22,19 @@ from __future__ import annotations
 import http.client
 import http.server
 import logging
-import sys
 import tempfile
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-# Run as a script, this folder comes first on sys.path, and benchmarks/labelgen.py would shadow
-# the labelgen package.
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+import click
+import numpy as np
 
-import click  # noqa: E402
-import numpy as np  # noqa: E402
-
-from dedge_data.shards import Manifest, ShardSet, ShardWriter  # noqa: E402
-from dedge_data.shards.storage import RemoteFolder, upload_folder  # noqa: E402
+from benchmarks.timing import Load
+from dedge_data.shards import Manifest, ShardSet, ShardWriter
+from dedge_data.shards.storage import RemoteFolder
+from dedge_data.shards.transfer import upload_folder
 
 CROP = (256, 512)
 FIELDS = ("left", "right", "disp", "valid", "edge")
@@ -192,6 +188,8 @@ def main(samples: int, crops: int, latency_ms: int) -> None:
     """Print requests, bytes and crops/s of paged and unpaged shards read from an S3 server."""
     from moto.server import ThreadedMotoServer
 
+    load = Load()
+
     logging.getLogger("werkzeug").setLevel(logging.ERROR)   # moto's request log
     server = ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
     server.start()
@@ -221,7 +219,8 @@ def main(samples: int, crops: int, latency_ms: int) -> None:
                f"random {CROP[0]}x{CROP[1]} crops of {len(FIELDS)} fields; moto S3 on loopback "
                f"behind a counting proxy that adds the latency to every request")
     click.echo(markdown(rows))
+    click.echo(load.note())
 
 
 if __name__ == "__main__":
-    main()
+    main(prog_name=f"python -m {__spec__.name}")

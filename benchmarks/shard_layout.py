@@ -18,34 +18,29 @@ crop rate (HDF5's native driver, as local training reads; against the unpaged la
 version 2, in the same run), and what a remote reader would fetch: reads per shard open, per
 first crop after the open and per later crop, and bytes per crop, counted through a Python file
 object under h5py's file-object driver with the page buffer a remote ShardSet uses (each read
-of the file object is one ranged request to an object store; benchmarks/remote.py counts the
+of the file object is one ranged request to an object store; benchmarks.remote counts the
 real requests against an S3 server).
 
-    .venv/bin/python benchmarks/shard_layout.py [--samples 4] [--crops 20] [--json out.json]
-    .venv/bin/python benchmarks/shard_layout.py --pages [--samples 8] [--crops 20]
+    .venv/bin/python -m benchmarks.shard_layout [--samples 4] [--crops 20] [--json out.json]
+    .venv/bin/python -m benchmarks.shard_layout --pages [--samples 8] [--crops 20]
 """
 
 from __future__ import annotations
 
 import io
 import json
-import sys
 import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-# Run as a script, this folder comes first on sys.path, and benchmarks/labelgen.py would shadow
-# the labelgen package.
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+import click
+import h5py
+import numpy as np
 
-import click  # noqa: E402
-import h5py  # noqa: E402
-import numpy as np  # noqa: E402
-
-from dedge_data.shards import layout  # noqa: E402
-from dedge_data.shards.writer import ShardWriter  # noqa: E402
+from benchmarks.timing import Load, interleaved
+from dedge_data.shards import layout
+from dedge_data.shards.writer import ShardWriter
 
 CROP = (256, 512)
 FIELDS = ("left", "right", "disp", "valid", "edge")
@@ -157,12 +152,10 @@ def time_crops(path: Path, windows: list[tuple[int, int, int]]) -> float:
 
 
 def fastest_rounds(paths: list[Path], windows: list[tuple[int, int, int]]) -> list[float]:
-    """Each file's fastest of REPEATS rounds of the crops, the files interleaved in each round."""
-    best = [float("inf")] * len(paths)
-    for _ in range(REPEATS):
-        for index, path in enumerate(paths):
-            best[index] = min(best[index], time_crops(path, windows))
-    return best
+    """Each file's fastest of REPEATS rounds of the crops, the files interleaved in each round
+    (time_crops times the reads alone, not the file's open)."""
+    timings = interleaved({str(path): lambda path=path: time_crops(path, windows) for path in paths}, REPEATS)
+    return [timings[str(path)].best for path in paths]
 
 
 def run(samples_per_frame: int, crops: int, work: Path) -> list[Row]:
@@ -321,6 +314,7 @@ def markdown(rows: list[Row]) -> str:
 @click.option("--pages", is_flag=True, help="Measure the page size of paged aggregation instead.")
 def main(samples: int, crops: int, json_path: Path | None, pages: bool) -> None:
     """Print the layout table (markdown) with crops/s against the contiguous baseline."""
+    load = Load()
     if pages:
         with tempfile.TemporaryDirectory(prefix="shard-pages-") as work:
             page_rows = run_pages(samples, crops, Path(work))
@@ -329,6 +323,7 @@ def main(samples: int, crops: int, json_path: Path | None, pages: bool) -> None:
                    f"rounds, native driver; reads: file-object driver, page buffer "
                    f"{layout.PAGE_BUFFER_PAGES} pages")
         click.echo(pages_markdown(page_rows))
+        click.echo(load.note())
         if json_path is not None:
             json_path.write_text(json.dumps([asdict(r) for r in page_rows], indent=1))
         return
@@ -338,9 +333,10 @@ def main(samples: int, crops: int, json_path: Path | None, pages: bool) -> None:
                f"{samples} scenes per frame, {crops} crops of {CROP[0]}x{CROP[1]} x "
                f"{len(FIELDS)} fields, fastest of {REPEATS} interleaved rounds")
     click.echo(markdown(rows))
+    click.echo(load.note())
     if json_path is not None:
         json_path.write_text(json.dumps([asdict(r) for r in rows], indent=1))
 
 
 if __name__ == "__main__":
-    main()
+    main(prog_name=f"python -m {__spec__.name}")

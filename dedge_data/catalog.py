@@ -30,6 +30,7 @@ CITYSCAPES_PALETTE = "labelgen.cityscapes_labels:COLOURS"
 PROTOCOL_KITTI = "kitti"
 PROTOCOL_SCENEFLOW = "sceneflow-psmnet"
 PROTOCOL_OPENSTEREO = "sceneflow-openstereo"  # 0 < gt < max disparity, mean of per-image EPE
+PROTOCOL_KITTI2012 = "kitti2012"  # the 2012 devkit: Out-Noc / Out-All per image, mean over images
 
 
 @dataclass(frozen=True)
@@ -50,16 +51,21 @@ class DatasetFacts:
     # Default ``--protocol`` of ``dedge eval`` / ``dedge metrics`` (training.protocols): the
     # dataset's official scoring, or for datasets without a benchmark the one its users publish.
     eval_protocol: str = PROTOCOL_KITTI
+    # (H, W) of its frames as published, for benchmarks at the real size; None where the frames
+    # differ by scene (Middlebury, ETH3D) or it is not checked here. KITTI's frames differ by a few
+    # pixels (370-376 x 1224-1242): the commonest, 375 x 1242.
+    frame_size: tuple[int, int] | None = None
 
     @property
-    def export_root(self) -> str:
-        """Folder of ``dedge export-edges DEST`` that holds this dataset's edge maps (then laid out
-        as the dataset lays out its own files), so two datasets never write one path."""
-        return self.name
+    def train_split(self) -> str:
+        """Its split with ground truth and labels (the first of ``splits``), as ``dedge convert``
+        names it."""
+        return self.splits[0]
 
-    @property
-    def docs(self) -> str:
-        return f"docs/datasets/{self.name}.md"
+    def synthetic_split(self, split: str) -> str:
+        """``split`` as ``dedge synth`` names it: ``synthetic_splits`` lists the splits in the same
+        order (SceneFlow's folders are ``TRAIN`` / ``TEST``)."""
+        return self.synthetic_splits[self.splits.index(split)]
 
 
 DATASETS: tuple[DatasetFacts, ...] = (
@@ -70,53 +76,54 @@ DATASETS: tuple[DatasetFacts, ...] = (
         converter="converters.sceneflow:SceneFlowConverter",
         synthetic_writer="dedge_data.synthetic.sceneflow_tree:WRITER",
         subsets=("flyingthings3d", "driving", "monkaa"), default_subset="flyingthings3d",
-        eval_protocol=PROTOCOL_SCENEFLOW),
+        eval_protocol=PROTOCOL_SCENEFLOW, frame_size=(540, 960)),
     DatasetFacts(
         name="cityscapes", title="Cityscapes",
         splits=("train", "val", "test"), synthetic_splits=("train", "val", "test"),
         label_spec="cityscapes", disparity_source=DISPARITY_SGM, class_palette=CITYSCAPES_PALETTE,
         converter="converters.cityscapes:CityscapesConverter",
-        synthetic_writer="dedge_data.synthetic.cityscapes_tree:WRITER"),
+        synthetic_writer="dedge_data.synthetic.cityscapes_tree:WRITER", frame_size=(1024, 2048)),
     DatasetFacts(
         name="kitti2015", title="KITTI 2015",
         splits=("training", "testing"), synthetic_splits=("training", "testing"),
         label_spec="kitti2015", disparity_source=DISPARITY_GT_LIDAR, class_palette=CITYSCAPES_PALETTE,
         converter="converters.kitti2015:Kitti2015Converter",
-        synthetic_writer="dedge_data.synthetic.kitti_tree:WRITER_2015"),
+        synthetic_writer="dedge_data.synthetic.kitti_tree:WRITER_2015", frame_size=(375, 1242)),
     DatasetFacts(
         name="kitti2012", title="KITTI 2012",
         splits=("training", "testing"), synthetic_splits=("training", "testing"),
         label_spec=None, disparity_source=DISPARITY_GT_LIDAR, class_palette=None,
         converter="converters.kitti2012:Kitti2012Converter",
-        synthetic_writer="dedge_data.synthetic.kitti_tree:WRITER_2012"),
+        synthetic_writer="dedge_data.synthetic.kitti_tree:WRITER_2012", frame_size=(375, 1242),
+        eval_protocol=PROTOCOL_KITTI2012),
     DatasetFacts(
         name="vkitti2", title="Virtual KITTI 2",
         splits=("train", "test"), synthetic_splits=("train", "test"),
         label_spec="vkitti2", disparity_source=DISPARITY_GT_DENSE,
         class_palette="converters.formats.vkitti2:CLASS_COLOURS",
         converter="converters.vkitti2:VKitti2Converter",
-        synthetic_writer="dedge_data.synthetic.vkitti2_tree:WRITER"),
+        synthetic_writer="dedge_data.synthetic.vkitti2_tree:WRITER", frame_size=(375, 1242)),
     DatasetFacts(
         name="fallingthings", title="FallingThings (NVIDIA FAT)",
         splits=("train", "test"), synthetic_splits=("train", "test"),
         label_spec="fallingthings", disparity_source=DISPARITY_GT_DENSE, class_palette=None,
         converter="converters.fallingthings:FallingThingsConverter",
         synthetic_writer="dedge_data.synthetic.fallingthings_tree:WRITER",
-        subsets=("single", "mixed"), eval_protocol=PROTOCOL_SCENEFLOW),
+        subsets=("single", "mixed"), eval_protocol=PROTOCOL_SCENEFLOW, frame_size=(540, 960)),
     DatasetFacts(
         name="tartanair", title="TartanAir",
         splits=("train", "test"), synthetic_splits=("train", "test"),
         label_spec="tartanair-mesh-weak", disparity_source=DISPARITY_GT_DENSE, class_palette=None,
         converter="converters.tartanair:TartanAirConverter",
         synthetic_writer="dedge_data.synthetic.tartanair_tree:WRITER",
-        eval_protocol=PROTOCOL_SCENEFLOW),
+        eval_protocol=PROTOCOL_SCENEFLOW, frame_size=(480, 640)),
     DatasetFacts(
         name="sintel", title="MPI Sintel stereo",
         splits=("training",), synthetic_splits=("training",),
         label_spec=None, disparity_source=DISPARITY_GT_DENSE, class_palette=None,
         converter="converters.sintel:SintelConverter",
         synthetic_writer="dedge_data.synthetic.sintel_tree:WRITER",
-        eval_protocol=PROTOCOL_OPENSTEREO),
+        eval_protocol=PROTOCOL_OPENSTEREO, frame_size=(436, 1024)),
     DatasetFacts(
         name="instereo2k", title="InStereo2K",
         splits=("train", "test"), synthetic_splits=("train", "test"),
@@ -184,6 +191,6 @@ def load(target: str) -> Any:
 __all__ = [
     "CITYSCAPES_PALETTE", "DATASETS", "DENSE_DISPARITY_SOURCES",
     "DISPARITY_GT_DENSE", "DISPARITY_GT_LIDAR", "DISPARITY_NONE", "DISPARITY_SGM",
-    "DISPARITY_GT_MEASURED", "DISPARITY_SOURCES", "DatasetFacts", "PROTOCOL_KITTI", "PROTOCOL_OPENSTEREO",
+    "DISPARITY_GT_MEASURED", "DISPARITY_SOURCES", "DatasetFacts", "PROTOCOL_KITTI", "PROTOCOL_KITTI2012", "PROTOCOL_OPENSTEREO",
     "PROTOCOL_SCENEFLOW", "NAMES", "class_palette", "facts", "label_spec", "load",
 ]

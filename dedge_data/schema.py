@@ -18,7 +18,6 @@ import numpy as np
 from labelgen.values import EDGE as EDGE_EDGE
 from labelgen.values import EDGE_VALUES
 from labelgen.values import IGNORE as EDGE_IGNORE
-from labelgen.values import NO_EDGE as EDGE_NONE
 
 MASK_VALUES = (0, 1)
 # The left-right consistency rule of the ``occlusion`` field and of the loader's view swap: a pixel
@@ -62,7 +61,6 @@ FIELD_BY_NAME: dict[str, Field] = {field.name: field for field in FIELDS}
 if len(FIELD_BY_NAME) != len(FIELDS):  # pragma: no cover - guards edits of the table
     raise RuntimeError("duplicate field name in dedge_data.schema.FIELDS")
 REQUIRED_FIELDS: tuple[str, ...] = tuple(f.name for f in FIELDS if f.required)
-OPTIONAL_FIELDS: tuple[str, ...] = tuple(f.name for f in FIELDS if not f.required)
 
 # disparity field -> the mask saying where it is valid
 DISPARITY_MASKS: dict[str, str] = {"disp": "valid", "disp_right": "valid_right"}

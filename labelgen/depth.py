@@ -15,7 +15,7 @@ import numpy as np
 
 from labelgen.neighbourhood import check_radius, disk, valid_neighbour_differs
 from labelgen.specs import LabelSpec, get_spec
-from labelgen.values import DEFAULT_RADIUS, EDGE, IGNORE, NO_EDGE
+from labelgen.values import DEFAULT_RADIUS, EDGE, IGNORE
 
 __all__ = ["CROWD_MODES", "depth_edges", "semantic_edges"]
 

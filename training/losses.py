@@ -17,10 +17,11 @@ from collections.abc import Mapping, Sequence
 import torch
 import torch.nn.functional as F
 
+from labelgen.values import EDGE, IGNORE, NO_EDGE
+
 DISP_WEIGHTS = (0.5, 0.7, 1.0)   # lambda_1..3 (PSMNet, the paper)
 EDGE_WEIGHT = 0.5                # a, pre-training (the paper; a = 0 was best for KITTI 2015 fine-tuning)
 SMOOTH_GAMMA = 0.5               # gamma of eq. 3
-IGNORE_LABEL = 255               # edge label of unknown pixels (docs/architecture.md)
 EDGE_SOURCES = ("prediction", "label")
 
 
@@ -82,9 +83,9 @@ def edge_loss(logits: torch.Tensor, label: torch.Tensor) -> torch.Tensor:
     label = _as_map(label, "edge label")
     if logits.shape != label.shape:
         raise ValueError(f"edge logits {tuple(logits.shape)} and label {tuple(label.shape)} differ in shape")
-    known = label != IGNORE_LABEL
-    positive = known & (label == 1)
-    negative = known & (label == 0)
+    known = label != IGNORE
+    positive = known & (label == EDGE)
+    negative = known & (label == NO_EDGE)
     if bool((known & ~positive & ~negative).any()):
         raise ValueError("edge labels must be 0, 1 or 255")
     num_known = known.sum()
@@ -107,7 +108,7 @@ def smoothness_loss(disp: torch.Tensor, edge: torch.Tensor, gamma: float = SMOOT
     edge = _as_map(edge, "edge map")
     if disp.shape != edge.shape:
         raise ValueError(f"disparity {tuple(disp.shape)} and edge map {tuple(edge.shape)} differ in shape")
-    known = edge != IGNORE_LABEL
+    known = edge != IGNORE
     xi = torch.where(known, edge.float(), torch.zeros((), device=edge.device))
     if bool(((xi < 0) | (xi > 1)).any()):
         raise ValueError("edge map values must lie in [0, 1] (or be 255 = ignore)")

@@ -1,6 +1,6 @@
 """``dedge upload`` and ``dedge download``: shard folders to and from object storage; and the
 argument types that let every shard command take an fsspec URL where it takes a folder
-(``storage.ShardLocation``)."""
+(``location.ShardLocation``)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 
 import click
 
-from dedge_data.shards import storage
-from dedge_data.shards.storage import ShardLocation
+from dedge_data.shards import storage, transfer
+from dedge_data.shards.location import ShardLocation
 
 SHARDS = ShardLocation()                                   # a shard folder to read
 OUT_LOCATION = ShardLocation(exists=False, file_okay=False)  # a shard folder to write
@@ -35,7 +35,7 @@ def upload(local: Path, url: str, progress: bool) -> None:
     same size), so rerunning an interrupted upload resumes it, and uploading over another shard
     set replaces every shard of it; the old manifest is removed before anything is replaced.
     """
-    manifest = storage.upload_folder(local, _url(url, "URL"), progress=progress)
+    manifest = transfer.upload_folder(local, _url(url, "URL"), progress=progress)
     click.echo(f"{url}: {len(manifest.samples)} samples in {len(manifest.shards)} shard(s) "
                f"uploaded from {local}")
 
@@ -55,7 +55,7 @@ def download(url: str, local: Path, progress: bool, replace: bool) -> None:
     recorded size and sha256 are kept, and the manifest is written last. A LOCAL holding the
     same manifest resumes; one holding another shard set's manifest is refused (--replace).
     """
-    manifest = storage.download_folder(_url(url, "URL"), local, progress=progress,
+    manifest = transfer.download_folder(_url(url, "URL"), local, progress=progress,
                                        replace=replace)
     click.echo(f"{local}: {len(manifest.samples)} samples in {len(manifest.shards)} shard(s) "
                f"downloaded from {url}, checksums verified")

@@ -15,7 +15,7 @@ import numpy as np
 
 from dedge_data import catalog
 from dedge_data.schema import EDGE_EDGE, EDGE_IGNORE
-from labelgen.cityscapes_labels import CITYSCAPES_LABELS, COLOURS, RGB  # noqa: F401 (the table, for callers)
+from labelgen.cityscapes_labels import COLOURS, RGB
 
 EDGE_COLOUR: RGB = (0, 255, 0)                 # depth-edge pixels (edge == 1), overlay and edge tile
 IGNORE_COLOUR: RGB = (200, 0, 200)             # edge == 255 in the edge tile

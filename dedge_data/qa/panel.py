@@ -15,10 +15,9 @@ import cv2
 import numpy as np
 
 from dedge_data.qa import colors
-from dedge_data.schema import EDGE_EDGE, EDGE_IGNORE, EDGE_NONE
 from labelgen import classic_edges
 from labelgen.thinning import thin
-from labelgen.values import DEFAULT_RADIUS
+from labelgen.values import DEFAULT_RADIUS, EDGE, IGNORE, NO_EDGE
 
 DEFAULT_TILE_WIDTH = 480      # display width of one tile: a 960 x 540 SceneFlow frame at half size
 
@@ -35,6 +34,7 @@ TILE_NAMES = tuple(TILE_TITLES)
 PANEL_COLUMNS = 3
 
 CAPTION_HEIGHT = 18           # px of the caption bar above each tile in a composed panel
+CAPTION_LINE = 14             # px added to the bar per extra line of a caption wrapped on narrow tiles
 TILE_GAP = 4                  # px between tiles
 PANEL_BACKGROUND = (32, 32, 32)
 CAPTION_COLOUR = (235, 235, 235)
@@ -101,9 +101,9 @@ def shrink_edge_map(edge: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     if any is ignored, else no edge (so neither a thin edge nor a thin ignore strip disappears)."""
     if edge.shape == size:
         return edge.copy()
-    out = np.full(size, EDGE_NONE, np.uint8)
-    out[shrink_mask(edge == EDGE_IGNORE, size)] = EDGE_IGNORE
-    out[shrink_mask(edge == EDGE_EDGE, size)] = EDGE_EDGE
+    out = np.full(size, NO_EDGE, np.uint8)
+    out[shrink_mask(edge == IGNORE, size)] = IGNORE
+    out[shrink_mask(edge == EDGE, size)] = EDGE
     return out
 
 
@@ -136,11 +136,15 @@ def instance_boundaries(instance: np.ndarray) -> np.ndarray:
 
 
 def placeholder_tile(size: tuple[int, int], text: str) -> np.ndarray:
-    """A grey tile saying why a view is missing (e.g. KITTI 2012 has no labels)."""
+    """A grey tile saying why a view is missing (e.g. KITTI 2012 has no labels), the text wrapped
+    to the tile's width so that a small frame does not cut it."""
     tile = np.empty(size + (3,), np.uint8)
     tile[...] = PLACEHOLDER_COLOUR
-    cv2.putText(tile, text, (6, min(size[0] - 4, size[0] // 2 + 5)), FONT, FONT_SCALE, CAPTION_COLOUR, 1,
-                cv2.LINE_AA)
+    lines = wrap_text(text, size[1] - 12)
+    top = size[0] // 2 + 5 - (len(lines) - 1) * CAPTION_LINE // 2
+    for index, line in enumerate(lines):
+        cv2.putText(tile, line, (6, min(size[0] - 4, top + index * CAPTION_LINE)), FONT, FONT_SCALE,
+                    CAPTION_COLOUR, 1, cv2.LINE_AA)
     return tile
 
 
@@ -170,16 +174,29 @@ def _check_arrays(arrays: Mapping[str, np.ndarray], key: str) -> tuple[int, int]
     return int(shape[0]), int(shape[1])
 
 
+def _fits(text: str, width: int) -> bool:
+    return cv2.getTextSize(text, FONT, FONT_SCALE, 1)[0][0] <= width
+
+
 def fit_text(text: str, width: int) -> str:
     """``text`` cut (ending in "..") so that it fits ``width`` px in the caption font."""
-    def fits(candidate: str) -> bool:
-        return cv2.getTextSize(candidate, FONT, FONT_SCALE, 1)[0][0] <= width
-
-    if fits(text):
+    if _fits(text, width):
         return text
-    while text and not fits(text + ".."):
+    while text and not _fits(text + "..", width):
         text = text[:-1]
     return text + ".."
+
+
+def wrap_text(text: str, width: int) -> list[str]:
+    """``text`` broken at spaces into lines that fit ``width`` px in the caption font (only a
+    single word wider than that is cut, by :func:`fit_text`)."""
+    lines: list[str] = []
+    for word in text.split():
+        if lines and _fits(f"{lines[-1]} {word}", width):
+            lines[-1] = f"{lines[-1]} {word}"
+        else:
+            lines.append(fit_text(word, width))
+    return lines or [""]
 
 
 @dataclass
@@ -194,13 +211,22 @@ class Panel:
     def scale(self) -> float:
         return next(iter(self.tiles.values())).shape[1] / self.frame_shape[1]
 
+    def captions(self) -> dict[str, list[str]]:
+        """Each tile's caption in lines that fit its width: wrapped, never cut mid-word."""
+        return {name: wrap_text(TILE_TITLES.get(name, name), tile.shape[1] - 4) for name, tile in self.tiles.items()}
+
+    def caption_height(self) -> int:
+        """px of the caption bars: one line, or as many as the longest wrapped caption needs."""
+        lines = max((len(caption) for caption in self.captions().values()), default=1)
+        return CAPTION_HEIGHT + (lines - 1) * CAPTION_LINE
+
     def tile_box(self, name: str, titled: bool = False) -> tuple[int, int, int, int]:
         """(y, x, h, w) of tile ``name`` inside :meth:`compose`'s image (``titled``: with a title bar)."""
         index = list(self.tiles).index(name)
         tile_h, tile_w = self.tiles[name].shape[:2]
         row, column = divmod(index, PANEL_COLUMNS)
-        header = CAPTION_HEIGHT if titled else 0
-        y = header + TILE_GAP + row * (CAPTION_HEIGHT + tile_h + TILE_GAP) + CAPTION_HEIGHT
+        header, caption = CAPTION_HEIGHT if titled else 0, self.caption_height()
+        y = header + TILE_GAP + row * (caption + tile_h + TILE_GAP) + caption
         x = TILE_GAP + column * (tile_w + TILE_GAP)
         return y, x, tile_h, tile_w
 
@@ -209,25 +235,27 @@ class Panel:
         tile_h, tile_w = next(iter(self.tiles.values())).shape[:2]
         rows = -(-len(self.tiles) // PANEL_COLUMNS)
         header = CAPTION_HEIGHT if title else 0
-        height = header + rows * (CAPTION_HEIGHT + tile_h) + (rows + 1) * TILE_GAP
+        height = header + rows * (self.caption_height() + tile_h) + (rows + 1) * TILE_GAP
         width = PANEL_COLUMNS * tile_w + (PANEL_COLUMNS + 1) * TILE_GAP
         canvas = np.empty((height, width, 3), np.uint8)
         canvas[...] = PANEL_BACKGROUND
         if title:
             cv2.putText(canvas, fit_text(title, width - 2 * TILE_GAP), (TILE_GAP, CAPTION_HEIGHT - 4), FONT,
                         FONT_SCALE, CAPTION_COLOUR, 1, cv2.LINE_AA)
+        captions, bar = self.captions(), self.caption_height()
         for name, tile in self.tiles.items():
             y, x, h, w = self.tile_box(name, titled=bool(title))
-            caption = fit_text(TILE_TITLES.get(name, name), w - 4)
-            cv2.putText(canvas, caption, (x + 2, y - 5), FONT, FONT_SCALE, CAPTION_COLOUR, 1, cv2.LINE_AA)
+            for index, line in enumerate(captions[name]):
+                cv2.putText(canvas, line, (x + 2, y - bar + 13 + index * CAPTION_LINE), FONT, FONT_SCALE,
+                            CAPTION_COLOUR, 1, cv2.LINE_AA)
             canvas[y:y + h, x:x + w] = tile
         return canvas
 
 def thin_edge_map(edge: np.ndarray) -> np.ndarray:
     """The edge map with its edge bands thinned to one-pixel lines (ignore kept): a band 2r wide
     covers thin objects (a pole, a distant person) at panel scale, its centre line does not."""
-    out = np.where(edge == EDGE_IGNORE, EDGE_IGNORE, EDGE_NONE).astype(np.uint8)
-    out[thin(edge == EDGE_EDGE)] = EDGE_EDGE
+    out = np.where(edge == IGNORE, IGNORE, NO_EDGE).astype(np.uint8)
+    out[thin(edge == EDGE)] = EDGE
     return out
 
 
@@ -249,9 +277,9 @@ def render_panel(arrays: Mapping[str, np.ndarray], *, key: str = "", palette: np
     disp, valid = shrink_disparity(arrays["disp"], arrays["valid"], size)
     full_valid = np.asarray(arrays["valid"], dtype=bool)
     max_disp = float(arrays["disp"][full_valid].max()) if full_valid.any() else 0.0
-    classic = classic_edges(arrays["left"], radius=radius) == EDGE_EDGE
+    classic = classic_edges(arrays["left"], radius=radius) == EDGE
     tiles = {
-        "left_edges": overlay_edges(left, shrink_mask(edge == EDGE_EDGE, size)),
+        "left_edges": overlay_edges(left, shrink_mask(edge == EDGE, size)),
         "right": shrink_image(arrays["right"], size),
         "disparity": colors.disparity_colours(disp, valid, max_disp),
         "semantic": label_tile(arrays.get("semantic"), arrays.get("instance"), size, palette),

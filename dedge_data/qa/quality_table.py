@@ -28,7 +28,7 @@ from labelgen.depth import depth_edges, semantic_edges
 from labelgen.disparity import disparity_edges
 from labelgen.quality import EMPTY_MATCH, EdgeMatch, edge_match
 from labelgen.specs import LabelSpec
-from labelgen.values import DEFAULT_RADIUS
+from labelgen.values import DEFAULT_RADIUS, EDGE, IGNORE
 
 __all__ = ["EDGE_KINDS", "BoundaryRow", "QualityRow", "QualitySample", "edge_quality_table", "edge_quality_tables"]
 
@@ -137,9 +137,9 @@ def edge_quality_tables(samples: Iterable[QualitySample], radius: int = DEFAULT_
 
 
 def _boundary_counts(edge: np.ndarray, reference: np.ndarray, max_dist: float) -> BoundaryCounts:
-    """A label map's BSDS counts: its band thinned, the reference thinned, either map's 255 ignored."""
-    return boundary_counts(edge == 1, reference, max_dist=max_dist, thresholds=[0.5], thin_reference=True,
-                           ignore=edge == 255)
+    """A label map's BSDS counts: its band thinned, the reference thinned, either map's ignore pixels left out."""
+    return boundary_counts(edge == EDGE, reference, max_dist=max_dist, thresholds=[0.5], thin_reference=True,
+                           ignore=edge == IGNORE)
 
 
 def _tables(samples: Iterable[QualitySample], radius: int, tolerance: float, max_dist: float | None,

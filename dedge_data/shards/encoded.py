@@ -80,10 +80,6 @@ class EncodedSample:
         return {field.name: np.broadcast_to(np.zeros((), np.dtype(field.dtype)), field.shape)
                 for field in self.fields}
 
-    def chunk_bytes(self) -> int:
-        """Bytes of compressed chunk data (what the writer copies into the shard)."""
-        return sum(chunk.size for field in self.fields for chunk in field.chunks)
-
     def map_file(self) -> memoryview:
         """The encoded file's bytes, mapped read-only (no copy; valid while referenced, even
         after the file's name is removed).

@@ -2,7 +2,7 @@
 
 Why: a shard has one writer, and in the writer compression is most of a sample's cost (a
 KITTI-size sample: ~10 ms of its ~15 ms). When several processes decode the samples of one
-shard (converters/pipeline.py), the single writer then takes CPU from them. So each decoding
+shard (converters/local_run.py), the single writer then takes CPU from them. So each decoding
 process also *encodes* its sample here: checks it against the schema, and runs every array
 through the shard's filter pipeline (compression, then the Fletcher32 checksum) into an HDF5
 file of the sample's own. The writer only places the finished chunks (``ShardWriter.add_encoded``:

@@ -109,14 +109,3 @@ def chunk_shape(height: int, width: int, channels: int | None = None, *,
     cols = (min(chunk_cols, width) if chunk_cols is not None
             else tile_length(width, TILE_COLS_TARGET))
     return (rows, cols) if channels is None else (rows, cols, channels)
-
-
-def covering_chunks(window: tuple[int, int, int, int],
-                    chunks: tuple[int, ...]) -> set[tuple[int, ...]]:
-    """Offsets (first row, first col, 0...) of the chunks a window (y0, x0, h, w) covers."""
-    y0, x0, h, w = window
-    rows, cols = chunks[0], chunks[1]
-    tail = (0,) * (len(chunks) - 2)
-    return {(ty * rows, tx * cols, *tail)
-            for ty in range(y0 // rows, (y0 + h - 1) // rows + 1)
-            for tx in range(x0 // cols, (x0 + w - 1) // cols + 1)}

@@ -39,6 +39,7 @@ import numpy as np
 
 from dedge_data import schema
 from dedge_data.shards import layout, storage
+from dedge_data.shards.cache import ShardCache, cache_or_default
 from dedge_data.shards.manifest import (
     FORMAT_NAME, FORMAT_VERSION, KEYS_DATASET, MANIFEST_NAME, Manifest, ManifestError, SampleEntry, ShardRecord,
     SkippedSample, sha256_file, shard_file,
@@ -186,14 +187,14 @@ class ShardSet:
     ``path``: a local folder or manifest, or an fsspec URL of either. For URLs:
     ``storage_options`` (default: ``storage.storage_options_or_default``) configure the file
     system; ``cache``: a local folder keeping whole shards, at most ``cache_bytes`` in all
-    (default: ``storage.set_default_cache``'s, else none).
+    (default: ``cache.set_default_cache``'s, else none).
     """
 
     def __init__(self, path: str | os.PathLike, *,
                  storage_options: Mapping[str, Any] | None = None,
                  cache: str | os.PathLike | None = None, cache_bytes: int | None = None):
         self.remote: storage.RemoteFolder | None = None
-        self._cache: storage.ShardCache | None = None
+        self._cache: ShardCache | None = None
         if storage.is_url(path):
             folder, name = storage.folder_and_manifest(str(path))
             self.remote = storage.RemoteFolder(folder, storage_options)
@@ -201,7 +202,7 @@ class ShardSet:
             self.manifest_path: Path | str = self.remote.child(name)
             self.manifest = Manifest.from_dict(self.remote.read_json(name, "manifest"),
                                                self.manifest_path)
-            self._cache = storage.cache_or_default(cache, cache_bytes)
+            self._cache = cache_or_default(cache, cache_bytes)
         else:
             path = Path(path)
             self.manifest_path = path / MANIFEST_NAME if path.is_dir() else path

@@ -1,8 +1,9 @@
 """Shard folders in object storage: any fsspec URL (``s3://``, ``gs://``, ``memory://``, ...).
 
 A location is either a local path, read as before, or a URL, read through fsspec. Everything
-object-store specific lives here, so the reader, ``verify`` and the converter only ask a
-``RemoteFolder`` for bytes, listings, ranged file objects, uploads and checked downloads.
+object-store specific lives here, so the reader, ``verify``, the converter, the shard cache
+(``cache.py``) and the folder transfers (``transfer.py``) only ask a ``RemoteFolder`` for
+bytes, listings, ranged file objects, uploads and checked downloads.
 
 Credentials and endpoints come from where fsspec and the store's library look for them (the
 environment, ``~/.aws``, ``FSSPEC_S3_ENDPOINT_URL``-style variables), plus the caller's
@@ -13,8 +14,6 @@ loop s3fs runs, must not cross a fork), like ShardSet's HDF5 handles.
 Reading a shard remotely goes through h5py's file-object driver with HDF5's page buffer: a
 format-3 shard is written with paged aggregation (``layout.PAGE_BYTES``), so opening it and
 reading one crop each take a few page-sized ranged reads (docs/format.md, docs/storage.md).
-``ShardCache`` keeps whole shards on a local disk instead, bounded in bytes, each checked
-against the manifest's sha256 when fetched, and read with HDF5's native driver.
 """
 
 from __future__ import annotations
@@ -24,21 +23,15 @@ import json
 import os
 import posixpath
 import re
-import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
-import click
-from tqdm import tqdm
-
 from dedge_data import stops
-from dedge_data.files import TEMP_SUFFIX, atomic_write, temporaries_of
-from dedge_data.shards.lock import FolderLock
+from dedge_data.files import atomic_write
 from dedge_data.shards.manifest import (
-    MANIFEST_NAME, Manifest, ManifestError, ShardRecord, copy_hashing, parse_json, shard_file,
-    sidecar_path,
+    MANIFEST_NAME, ManifestError, ShardRecord, copy_hashing, parse_json, sidecar_path,
 )
 
 # A scheme, then "://": what a URL looks like (a local path never has it; "C:\x" has no "//").
@@ -49,9 +42,6 @@ INSTALL_HINT = {"s3": "pip install 'dedge-data[s3]'", "s3a": "pip install 'dedge
                 "abfs": "pip install adlfs"}
 # Reads of a whole object (manifests, sidecars, downloads) go in blocks of this size.
 TRANSFER_BLOCK_BYTES = 8 << 20
-DEFAULT_CACHE_BYTES = 20 << 30
-CACHE_SUFFIX = ".h5"
-STALE_TEMP_S = 3600   # a download's temporary file this old belongs to a killed process
 # What a request waits for an endpoint that accepts connections and never answers, unless the
 # storage options say otherwise (docs/storage.md, "Timeouts"): two tries of a 15 s read, so
 # one request fails in about 31 s.
@@ -63,7 +53,6 @@ MISSING_BUCKET = re.compile(r"NoSuchBucket|bucket does not exist|no such bucket"
 SCRATCH_ENV = "XDG_CACHE_HOME"
 
 _default_options: dict[str, Any] = {}
-_default_cache: dict[str, Any] = {}      # "folder", "max_bytes": ``dedge --cache DIR``
 
 
 class StorageError(ManifestError):
@@ -92,24 +81,6 @@ def set_default_storage_options(options: Mapping[str, Any] | None) -> None:
     """The storage options readers use when they are given none (``dedge --storage-options``)."""
     _default_options.clear()
     _default_options.update(options or {})
-
-
-def set_default_cache(folder: str | os.PathLike | None,
-                      max_bytes: int = DEFAULT_CACHE_BYTES) -> None:
-    """The shard cache readers of URLs use when they are given none (``dedge --cache DIR``)."""
-    _default_cache.clear()
-    if folder is not None:
-        _default_cache.update(folder=os.fspath(folder), max_bytes=int(max_bytes))
-
-
-def cache_or_default(folder: str | os.PathLike | None, max_bytes: int | None) -> ShardCache | None:
-    """A ShardCache of ``folder`` (``max_bytes``, default DEFAULT_CACHE_BYTES), else the
-    default set for this process, else None."""
-    if folder is not None:
-        return ShardCache(folder, DEFAULT_CACHE_BYTES if max_bytes is None else max_bytes)
-    if _default_cache:
-        return ShardCache(_default_cache["folder"], _default_cache["max_bytes"])
-    return None
 
 
 def storage_options_or_default(options: Mapping[str, Any] | None) -> dict[str, Any]:
@@ -410,228 +381,7 @@ class RemoteFolder:
                 pass
 
 
-class ShardLocation(click.ParamType):
-    """The click type of a shard folder argument: a local path (checked like ``click.Path``) or
-    an fsspec URL, passed on as text. Here, below every command module, so that the commands of
-    ``training.cli`` can use it as well as ``dedge_data.cli``'s."""
-
-    name = "folder-or-url"
-
-    def __init__(self, *, exists: bool = True, file_okay: bool = True):
-        self._path = click.Path(exists=exists, file_okay=file_okay, path_type=Path)
-
-    def convert(self, value: Any, param: click.Parameter | None,
-                ctx: click.Context | None) -> Path | str:
-        if is_url(value):
-            return str(value)
-        return self._path.convert(value, param, ctx)
-
-
-def byte_bar(total: int, desc: str, progress: bool) -> tqdm:
-    """The progress bar of a transfer, in bytes."""
-    return tqdm(total=total, unit="B", unit_scale=True, unit_divisor=1024, desc=desc,
-                disable=not progress, dynamic_ncols=True)
-
-
-def moved(bar: tqdm) -> Callable[[int], None]:
-    """The ``on_bytes`` of a transfer: the bar moves, and a stop asked for meanwhile is raised
-    between two blocks (dedge_data.stops)."""
-    def on_bytes(count: int) -> None:
-        bar.update(count)
-        stops.check()
-    return on_bytes
-
-
-def _transferred(done: list[ShardRecord], todo: list[ShardRecord], shards: int, verb: str,
-                 where: str | os.PathLike) -> str:
-    """What a stopped upload or download finished, for its one line (stops.completion)."""
-    return f"{shards - len(todo) + len(done)} of {shards} shards {verb} {where}"
-
-
-class ShardCache:
-    """Whole shards on a local disk, named by their sha256 and bounded to ``max_bytes``.
-
-    fsspec's own caches (``filecache``, ``blockcache``) have no size bound; this one evicts the
-    least recently used shards once the folder holds more than ``max_bytes``, and fetches each
-    shard through ``RemoteFolder.download``, so a cached shard is always the one the manifest
-    names. Several processes may share the folder: a shard is renamed into place whole, and
-    one evicted while another process reads it stays readable through that process's handle.
-    """
-
-    def __init__(self, folder: str | os.PathLike, max_bytes: int = DEFAULT_CACHE_BYTES):
-        if max_bytes < 1:
-            raise ValueError(f"cache size must be positive, got {max_bytes}")
-        self.folder = Path(folder)
-        self.max_bytes = int(max_bytes)
-
-    def path(self, sha256: str) -> Path:
-        return self.folder / f"{sha256}{CACHE_SUFFIX}"
-
-    def fetch(self, remote: RemoteFolder, name: str, sha256: str, size: int) -> Path:
-        """The local copy of shard ``name``, downloaded (and checked) unless already cached."""
-        path = self.path(sha256)
-        if path.is_file() and path.stat().st_size == size:
-            os.utime(path)  # recently used
-            return path
-        if size > self.max_bytes:
-            raise StorageError(remote.child(name), f"the shard ({size} bytes) does not fit in the "
-                                                   f"cache ({self.max_bytes} bytes; --cache-size)")
-        self.folder.mkdir(parents=True, exist_ok=True)
-        self._evict(keep_free=size)
-        remote.download(name, path, expected_sha256=sha256)
-        return path
-
-    def _evict(self, keep_free: int) -> None:
-        """Remove the least recently used shards until ``keep_free`` more bytes fit."""
-        for path in self.folder.glob(f"*{TEMP_SUFFIX}"):   # left by killed downloads
-            try:
-                if time.time() - path.stat().st_mtime > STALE_TEMP_S:
-                    path.unlink()
-            except FileNotFoundError:
-                pass
-        entries = []
-        for path in self.folder.glob(f"*{CACHE_SUFFIX}"):
-            try:
-                stat = path.stat()
-            except FileNotFoundError:   # evicted by another process meanwhile
-                continue
-            entries.append((stat.st_mtime, stat.st_size, path))
-        total = sum(size for _, size, _ in entries)
-        for _, size, path in sorted(entries):
-            if total + keep_free <= self.max_bytes:
-                break
-            path.unlink(missing_ok=True)
-            total -= size
-
-
-def parse_size(text: str) -> int:
-    """``"20G"``, ``"512M"``, ``"1.5T"`` or a plain number of bytes -> bytes."""
-    match = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*([KMGT]?)i?B?\s*", str(text), re.IGNORECASE)
-    if match is None:
-        raise ValueError(f"not a size: {text!r} (e.g. 20G, 512M, or bytes)")
-    factor = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}[match[2].upper()]
-    return int(float(match[1]) * factor)
-
-
-
 def folder_and_manifest(url: str) -> tuple[str, str]:
     """(folder URL, manifest name) of a URL naming a folder or its manifest."""
     url = url.rstrip("/")
     return url.rsplit("/", 1) if url.endswith(".json") else (url, MANIFEST_NAME)
-
-
-def upload_folder(local: str | os.PathLike, url: str, *, progress: bool = False,
-                  storage_options: Mapping[str, Any] | None = None) -> Manifest:
-    """Copy the shard folder ``local`` to ``url``: each shard (checked against the manifest's
-    sha256 first) and its sidecar, then the manifest, last. A shard already there is kept only
-    when ``RemoteFolder.holds`` it (the sha256 beside it is the local one), so an interrupted
-    upload resumes where it stopped and an upload over another shard set replaces all of it.
-    Before the first object is replaced the remote manifest is removed, and before a shard its
-    sidecar, so no reader ever sees a record naming an object it does not describe."""
-    folder = Path(local)
-    manifest = Manifest.load(folder)
-    remote = RemoteFolder(url, storage_options)
-    listing = remote.listing()
-    todo = [record for record in manifest.shards if not remote.holds(record, listing)]
-    stale_manifest = MANIFEST_NAME in listing
-    uploaded: list[ShardRecord] = []
-    with byte_bar(sum(record.bytes for record in todo), f"upload -> {remote.url}",
-                  progress) as bar, stops.completion(lambda: _transferred(
-                      uploaded, todo, len(manifest.shards), "uploaded to", remote.url)):
-        for record in todo:
-            stops.check()
-            path = shard_file(folder, record.file)
-            if not record.matches_file(path):
-                raise ManifestError(path, "size or sha256 does not match the manifest; run "
-                                          "dedge verify on the folder before uploading it")
-            if stale_manifest:   # before the first object is replaced
-                remote.remove(MANIFEST_NAME)
-                stale_manifest = False
-            side = sidecar_path(record.file).as_posix()
-            if side in listing:
-                remote.remove(side)
-            remote.upload(path, record.file, moved(bar))
-            if sidecar_path(path).is_file():
-                remote.upload(sidecar_path(path), side)
-            else:
-                remote.write_json(side, record.to_dict())
-            uploaded.append(record)
-    remote.upload(folder / MANIFEST_NAME, MANIFEST_NAME)
-    return manifest
-
-
-def _shard_list(manifest: Manifest) -> list[tuple[str, str]]:
-    return [(record.file, record.sha256) for record in manifest.shards]
-
-
-def _make_room(out: Path, manifest: Manifest, url: str, replace: bool) -> None:
-    """Refuse to download into a folder holding another shard set's manifest (other shards or
-    sha256 values; the same one is a resume), unless ``replace``: then that manifest goes first
-    and the shards it names that ``manifest`` does not, so the folder never has a manifest
-    naming shards it does not hold, nor keeps shards no manifest names."""
-    path = out / MANIFEST_NAME
-    if not path.exists():
-        return
-    try:
-        theirs = Manifest.load(path)
-    except ManifestError as err:
-        theirs, reason = None, f"cannot be read ({err.problem})"
-    else:
-        if _shard_list(theirs) == _shard_list(manifest):
-            return
-        reason = (f"is the manifest of another shard set than {url} (other shards or sha256 "
-                  "values)")
-    if not replace:
-        raise ManifestError(path, f"{reason}; download into another folder, or pass --replace "
-                                  "to replace that shard set")
-    path.unlink()
-    wanted = {record.file for record in manifest.shards}
-    for record in [] if theirs is None else theirs.shards:
-        if record.file not in wanted:
-            shard_file(out, record.file).unlink(missing_ok=True)
-            sidecar_path(shard_file(out, record.file)).unlink(missing_ok=True)
-
-
-def download_folder(url: str, local: str | os.PathLike, *, progress: bool = False,
-                    storage_options: Mapping[str, Any] | None = None,
-                    replace: bool = False) -> Manifest:
-    """Copy the shard folder at ``url`` into ``local``: each shard through a temporary name,
-    renamed only when its sha256 matches the manifest, with its sidecar; the manifest last.
-    Shards already there with the recorded size and sha256 are kept. A folder holding another
-    shard set is refused unless ``replace`` (``_make_room``)."""
-    folder_url, name = folder_and_manifest(url)
-    remote = RemoteFolder(folder_url, storage_options)
-    manifest = Manifest.from_dict(remote.read_json(name, "manifest"), remote.child(name))
-    out = Path(local)
-    with FolderLock(out, "download"):   # one download per folder: a killed one's files are ours
-        _make_room(out, manifest, remote.child(name), replace)
-        _download_locked(remote, manifest, out, progress)
-    return manifest
-
-
-def _download_locked(remote: RemoteFolder, manifest: Manifest, out: Path, progress: bool) -> None:
-    """The shards (then each sidecar, then the manifest) of ``download_folder``, which holds
-    ``out``'s lock; first the temporary files a killed download left."""
-    for name in [MANIFEST_NAME, *(sidecar_path(record.file).as_posix() for record in manifest.shards),
-                 *(record.file for record in manifest.shards)]:
-        for path in temporaries_of(out / name):
-            path.unlink()
-    listing = remote.listing()
-    todo = [record for record in manifest.shards if not record.matches_file(out / record.file)]
-    done: list[ShardRecord] = []
-    with byte_bar(sum(record.bytes for record in todo), f"download {remote.url}",
-                  progress) as bar, stops.completion(lambda: _transferred(
-                      done, todo, len(manifest.shards), "downloaded into", out)):
-        for record in todo:
-            stops.check()
-            target = out / record.file
-            target.parent.mkdir(parents=True, exist_ok=True)
-            remote.download(record.file, target, record.sha256, moved(bar))
-            done.append(record)
-    for record in manifest.shards:   # each shard's own sidecar (its own format version)
-        side = sidecar_path(record.file).as_posix()
-        if side in listing:
-            remote.download(side, out / side)
-        else:
-            record.save_sidecar(out / record.file)
-    manifest.save(out / MANIFEST_NAME)

@@ -38,6 +38,7 @@ from converters.formats import (
 )
 from converters.formats.cityscapes import MAX_CITYSCAPES_DISPARITY
 from converters.formats.kitti import MAX_KITTI_DISPARITY
+from dedge_data import catalog
 from dedge_data.synthetic.trees import write_tree
 
 SHIFTED = "shifted"
@@ -247,10 +248,6 @@ def plant(dataset: str, fault: str, ref: SampleRef, rng: np.random.Generator,
 
 # --- a tree with faults planted in groups of frames -------------------------------------------
 
-RAW_SPLITS = {"sceneflow": ("TRAIN", "train"), "cityscapes": ("train", "train"),
-              "kitti2015": ("training", "training")}   # dataset -> (dedge synth split, dedge convert split)
-
-
 @dataclass(frozen=True)
 class PlantedFrame:
     """One frame of a fault tree: its sample key, the fault planted (None: clean) and what was done."""
@@ -266,13 +263,15 @@ def write_fault_tree(dataset: str, out: str | Path, seed: int, size: tuple[int, 
     """A synthetic tree of ``(1 + len(faults)) * group`` frames: the first ``group`` clean, then one
     group per fault with ``faulty`` of its frames carrying that fault (chosen with ``seed``).
 
-    Returns the root to convert (split ``RAW_SPLITS[dataset][1]``) and every frame in key order.
+    Returns the root to convert (the dataset's ``train_split`` in the catalog) and every frame in
+    key order.
     ``other-frame`` labels come from frames of the clean group; a frame a fault cannot act on is
     replaced by another frame of its group.
     """
-    synth_split, split = RAW_SPLITS[dataset]
-    root = write_tree(dataset, out, n=(1 + len(faults)) * group, seed=seed, size=size, splits=[synth_split],
-                      progress=progress)
+    facts = catalog.facts(dataset)
+    split = facts.train_split
+    root = write_tree(dataset, out, n=(1 + len(faults)) * group, seed=seed, size=size,
+                      splits=[facts.synthetic_split(split)], progress=progress)
     refs = sorted(registry.get(dataset).enumerate(root, split), key=lambda ref: ref.key)
     rng = np.random.default_rng([seed, 19])
     planted: dict[str, PlantedFrame] = {ref.key: PlantedFrame(ref.key, None) for ref in refs}

@@ -30,11 +30,6 @@ class Plane:
             raise ValueError(f"plane x-slope {self.a} exceeds {MAX_X_SLOPE}")
 
     @classmethod
-    def linear(cls, a: float, b: float, c: float, height: int) -> "Plane":
-        """The plane ``d = a*x + b*y + c``."""
-        return cls(float(a), b * np.arange(height, dtype=np.float64) + c)
-
-    @classmethod
     def constant(cls, d: float, height: int) -> "Plane":
         """A fronto-parallel surface at disparity ``d``."""
         return cls(0.0, np.full(height, float(d)))
@@ -51,9 +46,6 @@ class Plane:
         if self.a == 0.0:
             return x_right + self.g[y]
         return (x_right + self.g[y]) / (1.0 - self.a)
-
-    def right_x_from_left(self, x_left: np.ndarray, y: np.ndarray) -> np.ndarray:
-        return x_left - self.disparity(x_left, y)
 
 
 class Shape:

@@ -35,8 +35,6 @@ DRIVING_FIRST_FRAME = 1
 DRIVING_SEQUENCE = PurePosixPath("35mm_focallength/scene_forwards/fast")
 MONKAA_FIRST_FRAME = 0
 MONKAA_SCENE = "a_rain_of_stones_x2"
-IMAGE_MODALITIES = ("frames_cleanpass", "frames_finalpass")
-VIEWS = ("left", "right")
 
 
 def plan(n: int, seed: int, splits: tuple[str, ...], subsets: tuple[str, ...] = ("flyingthings3d",),

@@ -67,12 +67,6 @@ class Normalization:
             cv2.LUT(planes[channel], self.tables[channel], dst=out[channel])
         return out
 
-    def invert(self, normalized: np.ndarray) -> np.ndarray:
-        """Back to [0, 1] values, for a 3 x H x W image."""
-        mean = np.asarray(self.mean, dtype=np.float32)[:, None, None]
-        std = np.asarray(self.std, dtype=np.float32)[:, None, None]
-        return normalized * std + mean
-
 
 PRESETS: dict[str, Normalization] = {
     "imagenet": Normalization(IMAGENET_MEAN, IMAGENET_STD),

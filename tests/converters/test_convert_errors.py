@@ -174,8 +174,8 @@ def test_kitti_broken_calibration_stops_the_run_naming_it(tmp_path: Path) -> Non
     calib.write_text(calib.read_text().replace("P_rect_03:", "P_rect_3:"))
     result = run("convert", "kitti2015", raw, tmp_path / "out", *FAST)
     assert result.exit_code == 1 and "Traceback" not in result.output
-    assert result.output == (f"Error: kitti2015/training/000001_10: ../data_scene_flow_calib/training/"
-                             f"calib_cam_to_cam/000001.txt: no P_rect_03: line (the 12 values of a 3 x 4 "
+    assert result.output == ("Error: kitti2015/training/000001_10: ../data_scene_flow_calib/training/"
+                             "calib_cam_to_cam/000001.txt: no P_rect_03: line (the 12 values of a 3 x 4 "
                              "projection matrix)\n")
     result = run("convert", "kitti2015", raw, tmp_path / "skip", "--on-error", "skip", *FAST)
     assert result.exit_code == 0

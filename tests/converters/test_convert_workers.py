@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from converters import handoff, pipeline
+from converters import execution, handoff, local_run, writing
 from converters.pipeline import ConversionError, ConvertOptions, run_conversion
 from dedge_data.shards import Manifest
 from tests.helpers.trees import build_kitti2012
@@ -42,8 +42,8 @@ def raw(tmp_path_factory) -> Path:
 @pytest.mark.parametrize("shard_size", [N_SAMPLES, 4])  # one shard; two shards for three workers
 def test_fewer_shards_than_workers_give_the_bytes_of_one_process(raw, tmp_path, monkeypatch, shard_size) -> None:
     used = []
-    original = pipeline._run_samples_in_pool
-    monkeypatch.setattr(pipeline, "_run_samples_in_pool",
+    original = local_run.run_samples_in_pool
+    monkeypatch.setattr(local_run, "run_samples_in_pool",
                         lambda *args: used.append(True) or original(*args))
     convert(raw, tmp_path / "one", shard_size=shard_size)
     convert(raw, tmp_path / "many", shard_size=shard_size, workers=3)
@@ -69,9 +69,9 @@ def test_with_shared_shards_a_bad_sample_fails_the_run_or_is_skipped_as_with_one
 
 def test_the_bar_counts_samples_when_all_share_one_shard(raw, tmp_path, monkeypatch) -> None:
     stream = io.StringIO()
-    original = pipeline.tqdm
-    monkeypatch.setattr(pipeline, "tqdm", lambda *args, **kwargs: original(*args, **kwargs, file=stream,
-                                                                          mininterval=0, miniters=1))
+    original = execution.tqdm
+    monkeypatch.setattr(execution, "tqdm", lambda *args, **kwargs: original(*args, **kwargs, file=stream,
+                                                                           mininterval=0, miniters=1))
     convert(raw, tmp_path / "out", shard_size=N_SAMPLES, workers=2, progress=True)
     counts = [part.split("/")[0].rsplit(" ", 1)[-1] for part in stream.getvalue().split("\r") if "/7" in part]
     assert counts[0] == "0" and counts[-1] == "7" and len(set(counts)) == N_SAMPLES + 1
@@ -80,7 +80,7 @@ def test_the_bar_counts_samples_when_all_share_one_shard(raw, tmp_path, monkeypa
 def test_a_sample_the_schema_refuses_in_a_worker_names_its_file_as_with_one_process(raw, tmp_path, monkeypatch) -> None:
     """The workers check and compress samples (dedge_data.shards.encoder): a schema problem found
     there stops the run naming the source file, or is skipped, exactly as in one process."""
-    original = pipeline.convert_sample
+    original = writing.convert_sample
 
     def damaged(dataset, converter, ref, edge_radius):
         converted = original(dataset, converter, ref, edge_radius)
@@ -88,7 +88,7 @@ def test_a_sample_the_schema_refuses_in_a_worker_names_its_file_as_with_one_proc
             converted.arrays["valid"] = converted.arrays["valid"].astype("uint8") * 2
         return converted
 
-    monkeypatch.setattr(pipeline, "convert_sample", damaged)  # forked workers inherit it
+    monkeypatch.setattr(writing, "convert_sample", damaged)  # forked workers inherit it
     problem = r"^kitti2012/training/000004_10: training/disp_occ/000004_10.png: valid: \d+ value\(s\) outside \[0, 1\]"
     with pytest.raises(ConversionError, match=problem):
         convert(raw, tmp_path / "fail2", shard_size=N_SAMPLES, workers=2)
@@ -108,7 +108,7 @@ def test_the_writing_process_converts_samples_itself_while_a_worker_is_busy(raw,
     next untaken sample and holds it, at most HELD_SAMPLES ahead; the shard is still the one of a
     single process, and a held sample's error is raised or skipped at its turn."""
     here = []
-    original = pipeline.convert_sample
+    original = writing.convert_sample
 
     def recorded(dataset, converter, ref, edge_radius):
         converted = original(dataset, converter, ref, edge_radius)
@@ -122,11 +122,11 @@ def test_the_writing_process_converts_samples_itself_while_a_worker_is_busy(raw,
 
     main_pid = os.getpid()
     broken = False
-    monkeypatch.setattr(pipeline, "convert_sample", recorded)
+    monkeypatch.setattr(writing, "convert_sample", recorded)
     convert(raw, tmp_path / "one", shard_size=N_SAMPLES)
     here.clear()
     convert(raw, tmp_path / "two", shard_size=N_SAMPLES, workers=2)
-    assert pipeline._SampleFeed.HELD_SAMPLES == 2
+    assert local_run._SampleFeed.HELD_SAMPLES == 2
     assert here == ["000002_10", "000003_10", "000006_10"]  # the pool took 0, 1, 4 and 5
     assert shards(tmp_path / "two") == shards(tmp_path / "one")
     broken = True

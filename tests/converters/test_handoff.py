@@ -14,6 +14,7 @@ import pytest
 from converters import handoff
 from dedge_data.shards.encoded import EncodedSample, WriteSettings
 from dedge_data.shards.encoder import SampleEncoder
+from tests.helpers.shards import chunk_bytes
 
 
 def encode(folder: Path) -> EncodedSample:
@@ -40,7 +41,7 @@ def test_a_worker_encodes_into_a_named_file_the_writer_maps_and_unlinks(tmp_path
     expected = chunks(sample, memoryview(path.read_bytes()))
     image = handoff.receive(sample)
     assert not path.exists()
-    assert chunks(sample, image) == expected and sum(map(len, expected)) == sample.chunk_bytes()
+    assert chunks(sample, image) == expected and sum(map(len, expected)) == chunk_bytes(sample)
 
 
 def test_received_bytes_are_a_read_only_view_that_outlives_the_file(tmp_path: Path) -> None:
@@ -65,7 +66,7 @@ def test_a_cut_short_handoff_file_is_refused_naming_it_and_removed(tmp_path: Pat
 
 def test_the_message_is_small_whatever_the_chunks(tmp_path: Path) -> None:
     sample = encode(tmp_path)
-    assert sample.chunk_bytes() > 100_000
+    assert chunk_bytes(sample) > 100_000
     assert len(pickle.dumps(sample)) < 8000
     handoff.discard(sample)
     assert not Path(sample.file).exists()

@@ -8,6 +8,7 @@ import numpy as np
 
 from dedge_data import schema
 from dedge_data.shards import Manifest, ShardWriter
+from dedge_data.shards.encoded import EncodedSample
 from dedge_data.shards.verify import verify
 
 ATTRS = {"dataset": "sceneflow", "split": "train"}
@@ -40,3 +41,19 @@ def write_folder(out: Path, *, checksum: bool = True, compression: str = "gzip")
 
 def problem_lines(out: Path) -> list[str]:
     return [str(problem) for problem in verify(out).problems]
+
+
+def covering_chunks(window: tuple[int, int, int, int],
+                    chunks: tuple[int, ...]) -> set[tuple[int, ...]]:
+    """Offsets (first row, first col, 0...) of the chunks a window (y0, x0, h, w) covers."""
+    y0, x0, h, w = window
+    rows, cols = chunks[0], chunks[1]
+    tail = (0,) * (len(chunks) - 2)
+    return {(ty * rows, tx * cols, *tail)
+            for ty in range(y0 // rows, (y0 + h - 1) // rows + 1)
+            for tx in range(x0 // cols, (x0 + w - 1) // cols + 1)}
+
+
+def chunk_bytes(encoded: EncodedSample) -> int:
+    """Bytes of an EncodedSample's compressed chunk data (what the writer copies into the shard)."""
+    return sum(chunk.size for field in encoded.fields for chunk in field.chunks)

@@ -2,7 +2,7 @@
 
 1. An exact solution of BSDS's own objective (correspondPixels: distances plus an outlier cost of
    100 x the tolerance per unmatched pixel) by ``scipy.optimize.linear_sum_assignment``, and a plain
-   augmenting-path maximum matching (tests/helpers/bsds_reference.py), on small random maps:
+   augmenting-path maximum matching (reference_impls/bsds_matching.py), on small random maps:
    the matched counts must be equal.
 2. pyEdgeEval (pip install pyEdgeEval; the BSDS C++ ``correspondPixels`` with its CSA solver and
    random sparse outlier edges, and a port of the MATLAB thinning), when installed: its matcher on
@@ -21,7 +21,7 @@ import pytest
 
 from labelgen.bsds import average_precision, boundary_counts, boundary_scores, bsds_thresholds, match_count
 from labelgen.thinning import thin
-from tests.helpers.bsds_reference import bsds_objective_matching, maximum_matching_brute
+from reference_impls.bsds_matching import bsds_objective_matching, maximum_matching_brute
 
 HAVE_PYEDGEEVAL = importlib.util.find_spec("pyEdgeEval") is not None
 needs_pyedgeeval = pytest.mark.skipif(not HAVE_PYEDGEEVAL, reason="pyEdgeEval is not installed "

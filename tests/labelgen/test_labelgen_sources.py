@@ -3,9 +3,7 @@ arrays and on the real Middlebury 2014 and ETH3D disparities in tests/data."""
 
 from __future__ import annotations
 
-import os
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -219,25 +217,11 @@ def test_quality_table_without_class_map_says_so():
 
 # --- the benchmark's baseline -------------------------------------------------------------------------------------
 
-def load_benchmark(monkeypatch):
-    """benchmarks/labelgen.py as a module; the environment and sys.path it sets are restored after."""
-    import importlib.util
-    import sys
-
-    monkeypatch.setattr(sys, "path", list(sys.path))
-    monkeypatch.setenv("OMP_NUM_THREADS", os.environ.get("OMP_NUM_THREADS", "1"))
-    path = Path(__file__).resolve().parents[2] / "benchmarks" / "labelgen.py"
-    spec = importlib.util.spec_from_file_location("labelgen_benchmark", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.mark.parametrize("radius", [1, 2])
-def test_find_boundaries_baseline_implements_the_same_rule(radius, monkeypatch):
+def test_find_boundaries_baseline_implements_the_same_rule(radius):
+    from benchmarks import depth_edges as benchmark
     from dedge_data.synthetic import make_scene
 
-    benchmark = load_benchmark(monkeypatch)
     scene = make_scene(5, (64, 96), ego_vehicle=True, crowd=True)
     spec = get_spec("cityscapes")
     ours = depth_edges(scene.semantic, scene.instance, spec, radius)

@@ -34,6 +34,7 @@ from dedge_data.shards import Manifest, ShardSet, ShardWriter
 from dedge_data.shards.merge import merge
 from dedge_data.synthetic.classes import CITYSCAPES_COLOURS
 from labelgen import disparity_edges, edge_quality
+from labelgen.cityscapes_labels import CITYSCAPES_LABELS
 from dedge_data.qa.quality_sources import shard_samples
 from dedge_data.qa.quality_table import edge_quality_table
 from tests.helpers.qa import SIZE, convert
@@ -209,10 +210,10 @@ def test_each_dataset_gets_its_own_class_colours():
 
 
 def test_cityscapes_palette_is_the_label_table():
-    ids = [label.id for label in colors.CITYSCAPES_LABELS]
+    ids = [label.id for label in CITYSCAPES_LABELS]
     assert ids == list(range(34)) and len(set(ids)) == len(ids)
-    assert {label.id: label.colour for label in colors.CITYSCAPES_LABELS} == CITYSCAPES_COLOURS
-    assert [label.id for label in colors.CITYSCAPES_LABELS if label.has_instances] == list(range(24, 34))
+    assert {label.id: label.colour for label in CITYSCAPES_LABELS} == CITYSCAPES_COLOURS
+    assert [label.id for label in CITYSCAPES_LABELS if label.has_instances] == list(range(24, 34))
     assert colors.class_colours(np.array([[26, 99]], np.uint8)).tolist() == [[[0, 0, 142],
                                                                              list(colors.UNKNOWN_CLASS_COLOUR)]]
     assert not np.all(colors.DISPARITY_LUT == colors.INVALID_DISPARITY_COLOUR, axis=-1).any()
@@ -324,7 +325,9 @@ def test_report_order_on_the_real_report_follows_the_sort(sets, tmp_path):
 def test_html_parses_and_every_image_exists_and_decodes(report):
     page = parse(report.index)
     folder = report.index.parent
-    assert "script" not in page.tags and "link" not in page.tags and "iframe" not in page.tags
+    assert "link" not in page.tags and "iframe" not in page.tags
+    # the two inline scripts of the review controls (their data, review.js): nothing loaded from elsewhere
+    assert page.tags.count("script") == 2 and not any(link.endswith(".js") for link in page.links)
     assert len(report.shown) == 6 and page.tags.count("section") == 6 + 1 + 1   # samples, #samples, #datasets
     assert len(page.images) == 6 * len(TILE_NAMES) + 2 * 4                       # tiles + 2 charts per dataset
     for link in page.links:

@@ -15,6 +15,7 @@ from dedge_data import schema
 from dedge_data.shards import ShardWriter, sha256_file
 from dedge_data.shards.encoder import SampleEncoder
 from dedge_data.shards.encoded import WriteSettings
+from tests.helpers.shards import chunk_bytes
 
 ATTRS = {"dataset": "kitti2015", "split": "training", "frame": "000001_10", "note": "naïve ✓",
          "calibration": {"fx": 721.5377, "baseline": 0.54}, "absent": []}
@@ -183,6 +184,6 @@ def test_an_encoded_sample_pickles_small_whatever_its_chunks(tmp_path) -> None:
     """What crosses the pool's pipe is the description; the chunks stay in the file."""
     encoded = SampleEncoder(WriteSettings("gzip")).encode("kitti/a", sample(0, (130, 300)), ATTRS,
                                                           tmp_path / "a.sample")
-    assert encoded.chunk_bytes() > 100_000
+    assert chunk_bytes(encoded) > 100_000
     assert len(pickle.dumps(encoded)) < 8000
     assert pickle.loads(pickle.dumps(encoded)) == encoded

@@ -16,6 +16,7 @@ from dedge_data import schema
 from dedge_data.shards import Manifest, ShardRecord, ShardSet, ShardWriter, describe_shard, sha256_file
 from dedge_data.shards import layout
 from dedge_data.shards.verify import verify
+from tests.helpers.shards import covering_chunks
 
 ATTRS = {"dataset": "kitti2015", "split": "training", "frame_id": "000007_10",
          "calib": {"fx": 721.5377, "baseline": 0.5327}, "sources": ["image_2/000007_10.png"],
@@ -144,7 +145,7 @@ def test_crop_reads_only_the_chunks_it_covers(tmp_path):
     """Destroy every chunk a 256x512 crop does not cover: the crop still reads, the frame fails."""
     height, width = 375, 1242
     sample = make_sample(5, size=(height, width))
-    shards = write_set(tmp_path, {"k/0": sample}, compression="gzip")
+    write_set(tmp_path, {"k/0": sample}, compression="gzip")
     window = (100, 300, 256, 512)
     shard_path = tmp_path / "shard-00000.h5"
     destroyed = 0
@@ -153,7 +154,7 @@ def test_crop_reads_only_the_chunks_it_covers(tmp_path):
         for name in ("left", "disp", "edge"):
             dataset = handle["k/0"][name]
             assert dataset.chunks[:2] == (125, 249)   # 375 = 3 x 125; 1242 in 5 tiles
-            covered = layout.covering_chunks(window, dataset.chunks)
+            covered = covering_chunks(window, dataset.chunks)
             assert len(covered) == 3 * 3                # rows 0-2 (all), tiles 1..3 across
             for index in range(dataset.id.get_num_chunks()):
                 info = dataset.id.get_chunk_info(index)

@@ -10,7 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 from dedge_data.cli import main
-from dedge_data.shards.storage import upload_folder
+from dedge_data.shards.transfer import upload_folder
 from tests.helpers.stereo_shards import write_shard_set
 from tests.helpers.tiny_training import tiny_train_config
 

@@ -24,7 +24,8 @@ from dedge_data.cli import main
 from dedge_data.shards import FORMAT_VERSION, Manifest, ShardReadError, ShardSet, ShardWriter
 from dedge_data.shards.layout import PAGE_BYTES
 from dedge_data.shards.reader import MISSING_SHARD
-from dedge_data.shards.storage import RemoteFolder, upload_folder
+from dedge_data.shards.storage import RemoteFolder
+from dedge_data.shards.transfer import upload_folder
 from dedge_data.shards.verify import verify
 from dedge_data.torch import ShardDataset
 from tests.helpers.conversions import HOLD_CLI
@@ -268,7 +269,7 @@ def test_the_commands_take_urls(reference, place, tmp_path):
                                   f"{place.url}/manifest.json\n")
     result = runner.invoke(main, [*options, "verify", place.url, "--no-progress"])
     assert (result.exit_code, result.output) == (0, f"{place.url}: ok (6 samples in 3 shards)\n")
-    result = runner.invoke(main, [*options, "info", place.url])
+    result = runner.invoke(main, [*options, "info", place.url, "--no-progress"])
     assert result.exit_code == 0 and result.output.startswith(f"{place.url}: format v3")
     edges = tmp_path / "edges"
     result = runner.invoke(main, [*options, "export-edges", place.url, str(edges), "--no-progress"])
@@ -280,7 +281,7 @@ def test_the_commands_take_urls(reference, place, tmp_path):
     assert local_content(copy) == local_content(local)
     assert [(copy / n).read_bytes() == (local / n).read_bytes() for n in SHARDS] == [True] * 3
     place.fs.rm_file(place.object(SHARDS[0]))
-    result = runner.invoke(main, [*options, "info", place.url])
+    result = runner.invoke(main, [*options, "info", place.url, "--no-progress"])
     assert result.exit_code == 1
     assert result.output == f"Error: {place.url}/{SHARDS[0]}: {MISSING_SHARD}\n"
 

@@ -26,7 +26,8 @@ from click.testing import CliRunner
 from dedge_data.cli import main
 from dedge_data.shards import Manifest, ShardSet, ShardWriter
 from dedge_data.shards import storage
-from dedge_data.shards.storage import RemoteFolder, scratch_folder, upload_folder
+from dedge_data.shards.storage import RemoteFolder, scratch_folder
+from dedge_data.shards.transfer import upload_folder
 from dedge_data.shards.verify import verify
 from tests.helpers.conversions import HOLD_CLI
 from tests.helpers.stereo_shards import stereo_sample, write_shard_set
@@ -341,7 +342,7 @@ def test_a_shard_object_cut_to_its_first_half_is_one_line_and_nothing_at_exit(pl
     name = "shard-00000.h5"
     data = object_bytes(place, name)
     place.fs.pipe_file(place.object(name), data[: len(data) // 2])
-    commands = [["info", place.url], ["qa", place.url, "--report", str(tmp_path / "report"),
+    commands = [["info", place.url, "--no-progress"], ["qa", place.url, "--report", str(tmp_path / "report"),
                                       "--no-progress"],
                 ["export-edges", place.url, str(tmp_path / "edges"), "--no-progress"],
                 ["show", place.url, "synthetic/train/0001", "-o", str(tmp_path / "panel.png")]]

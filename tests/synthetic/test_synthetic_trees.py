@@ -38,8 +38,8 @@ SCENEFLOW_EXT = r"(?:png|pfm)"
 # Path patterns of the real datasets (docs/datasets/*.md), one list per dataset (relative to OUT).
 PATTERNS = {
     "sceneflow": [
-        rf"FlyingThings3D/(?:frames_cleanpass|frames_finalpass)/(?:TRAIN|TEST)/[ABC]/\d{{4}}/(?:left|right)/\d{{4}}\.png",
-        rf"FlyingThings3D/(?:disparity|object_index|material_index)/(?:TRAIN|TEST)/[ABC]/\d{{4}}/(?:left|right)/\d{{4}}\.pfm",
+        r"FlyingThings3D/(?:frames_cleanpass|frames_finalpass)/(?:TRAIN|TEST)/[ABC]/\d{4}/(?:left|right)/\d{4}\.png",
+        r"FlyingThings3D/(?:disparity|object_index|material_index)/(?:TRAIN|TEST)/[ABC]/\d{4}/(?:left|right)/\d{4}\.pfm",
         rf"Driving/(?:{MODALITIES})/(?:35mm|15mm)_focallength/scene_(?:backwards|forwards)/(?:fast|slow)/(?:left|right)/\d{{4}}\.{SCENEFLOW_EXT}",
         rf"Monkaa/(?:{MODALITIES})/[a-z0-9_]+/(?:left|right)/\d{{4}}\.{SCENEFLOW_EXT}",
     ],

@@ -1,4 +1,4 @@
-"""benchmarks/gpu_check.py --cpu-smoke: every measurement the GPU run makes, on the CPU at tiny sizes."""
+"""python -m benchmarks.gpu_check --cpu-smoke: every measurement the GPU run makes, on the CPU at tiny sizes."""
 
 from __future__ import annotations
 
@@ -17,9 +17,9 @@ TIMEOUT_S = 300
 @pytest.mark.slow
 def test_cpu_smoke_runs_every_measurement_and_writes_the_json(tmp_path):
     out = tmp_path / "smoke.json"
-    command = [sys.executable, str(REPO / "benchmarks" / "gpu_check.py"), "--cpu-smoke", "--out", str(out),
+    command = [sys.executable, "-m", "benchmarks.gpu_check", "--cpu-smoke", "--out", str(out),
                "--iters", "1", "--warmup", "0"]
-    result = subprocess.run(command, cwd=tmp_path, env={**os.environ, "OMP_NUM_THREADS": "1"},
+    result = subprocess.run(command, cwd=REPO, env={**os.environ, "OMP_NUM_THREADS": "1"},
                             capture_output=True, text=True, timeout=TIMEOUT_S)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     figures = json.loads(out.read_text())
@@ -49,8 +49,8 @@ def test_without_cuda_it_says_so_and_exits_2(tmp_path):
 
     if torch.cuda.is_available():
         pytest.skip("this machine has CUDA")
-    result = subprocess.run([sys.executable, str(REPO / "benchmarks" / "gpu_check.py"), "--out",
-                             str(tmp_path / "x.json")], capture_output=True, text=True, timeout=TIMEOUT_S)
+    result = subprocess.run([sys.executable, "-m", "benchmarks.gpu_check", "--out", str(tmp_path / "x.json")],
+                            cwd=REPO, capture_output=True, text=True, timeout=TIMEOUT_S)
     assert result.returncode == 2
     assert "no CUDA device visible to torch" in result.stderr and "--cpu-smoke" in result.stderr
     assert not (tmp_path / "x.json").exists()

@@ -6,7 +6,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from tests.helpers.cost_volume_reference import loop_cost_volume
+from reference_impls.cost_volume import loop_cost_volume
 from training.model import VARIANTS, ModelConfig, build_model
 from training.model.aggregation import GranularConv3d
 from training.model.cost_volume import CostVolume

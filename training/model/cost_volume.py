@@ -20,7 +20,7 @@ C=32, D=48, 64x128, on one CPU thread: tens of seconds against under one; docs/n
 
 With gradients the parts are concatenated (``_stacked``); without (inference, validation) they
 are written into one preallocated volume (``_filled``), which needs no extra copy. Both equal the
-loop exactly (tests/training/test_model.py keeps the loop as the reference).
+loop exactly (tests/training/test_model.py checks it against the loop of reference_impls/cost_volume.py).
 """
 
 from __future__ import annotations

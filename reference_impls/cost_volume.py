@@ -1,7 +1,10 @@
 """The reference cost volume: PSMNet's loop over disparities, filling a zero volume slice by slice.
 
 ``training.model.cost_volume.CostVolume`` builds the same volume from strided views; the tests
-check it against this loop and ``benchmarks/cost_volume.py`` times the two side by side.
+check it against this loop and ``python -m benchmarks.cost_volume`` times the two side by side. It
+follows JiaRenChang/PSMNet ``models/stackhourglass.py``, ``PSMNet.forward`` (the loop over
+``maxdisp // 4`` filling ``cost``); one addition: ``with_distance`` fills a third block of
+|left - right| channels (the distance volume of ``CostVolume``), which PSMNet does not have.
 """
 
 from __future__ import annotations

@@ -2,8 +2,9 @@
 
 Both implement rule "dedge-v1" (docs/labels.md) on the same Cityscapes-like synthetic frame
 (``dedge_data.synthetic.make_scene``, 1024 x 2048, with an ego-vehicle hood: ignore pixels, and a
-crowd region); the script asserts that the two maps are identical, then prints median times and the
-ratio.  Targets (issue 3): < 5 ms per frame on one core and >= 15x faster than the baseline.
+crowd region); the script checks that the two maps are identical, then times both in interleaved
+rounds (``--repeats`` each, taking turns) and prints median and fastest times and the ratio.
+Targets (issue 3): < 5 ms per frame on one core and >= 15x faster than the baseline.
 ``--frame sceneflow`` times a 540 x 960 SceneFlow-like map instead (one class, spec "sceneflow",
 the scene's objects renumbered 1..N as object_index ids), and also the general banded path on it,
 which such maps took before labelgen gave one-class maps their own path.
@@ -11,7 +12,7 @@ which such maps took before labelgen gave one-class maps their own path.
 ``--class-dtype int32`` (or another integer dtype) also times the same class map in that dtype, as
 ``np.asarray(Image.open(instanceIds))`` gives it, against the uint8 map in the same run.
 
-    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/labelgen.py [--frame cityscapes|sceneflow]
+    OMP_NUM_THREADS=1 .venv/bin/python -m benchmarks.depth_edges [--frame cityscapes|sceneflow]
         [--repeats 15] [--radius 2] [--class-dtype int32] [--strict]
 
 The baseline is what a careful skimage user would write: compact labels from np.unique over packed
@@ -21,27 +22,23 @@ next to ignored ones re-evaluated with the ignored pixels filled by their own la
 
 from __future__ import annotations
 
-import os
-import sys
-from pathlib import Path
+from benchmarks.timing import Load, Timings, interleaved, one_thread_per_library
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")  # before numpy: the one-core figure
-# Run as a script, this file's folder comes first on sys.path and its name would shadow the package.
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+if __name__ == "__main__":   # run as a program (not imported by a test): before numpy, the one-core figure
+    one_thread_per_library()
 
 import argparse  # noqa: E402
-import statistics  # noqa: E402
-import time  # noqa: E402
-from collections.abc import Callable  # noqa: E402
+import os  # noqa: E402
+import sys  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 from skimage.segmentation import find_boundaries  # noqa: E402
 
+from dedge_data import catalog  # noqa: E402
 from labelgen import IGNORE, LabelSpec, depth_edges, get_spec  # noqa: E402
 
-FRAME_SIZES = {"cityscapes": (1024, 2048), "sceneflow": (540, 960)}
+FRAME_SIZES = {d: catalog.facts(d).frame_size for d in ("cityscapes", "sceneflow")}   # (H, W) as published
 CLASS_DTYPES = ("uint16", "int16", "int32", "int64")  # --class-dtype: other dtypes of the uint8 map
 TARGET_MS = 5.0
 TARGET_RATIO = 15.0
@@ -91,22 +88,10 @@ def baseline_depth_edges(semantic: np.ndarray, instance: np.ndarray, spec: Label
     return out
 
 
-def timings_ms(function: Callable[[], object], repeats: int) -> tuple[float, float, float]:
-    """Median wall-clock, median CPU (process) and fastest wall-clock time in ms.  On a shared
-    machine the CPU time is the better one-core figure (waiting for the core is not counted) and the
-    fastest run shows what an idle core does."""
-    wall, cpu = [], []
-    for _ in range(repeats):
-        start_wall, start_cpu = time.perf_counter(), time.process_time()
-        function()
-        cpu.append(time.process_time() - start_cpu)
-        wall.append(time.perf_counter() - start_wall)
-    return 1000 * statistics.median(wall), 1000 * statistics.median(cpu), 1000 * min(wall)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repeats", type=int, default=15, help="timed runs of each implementation")
+def parse(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog=f"python -m {__spec__.name}", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repeats", type=int, default=15,
+                        help="timed runs of each implementation, in interleaved rounds")
     parser.add_argument("--seed", type=int, default=0, help="make_scene seed")
     parser.add_argument("--radius", type=int, default=2, choices=sorted(LATTICES))
     parser.add_argument("--frame", choices=sorted(FRAME_SIZES), default="cityscapes",
@@ -114,56 +99,75 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--class-dtype", choices=CLASS_DTYPES, default=None,
                         help="also time the class map in this dtype, against uint8 in the same run")
     parser.add_argument("--strict", action="store_true", help="exit 1 when a speed target is missed")
-    args = parser.parse_args(argv)
-    cv2.setNumThreads(1)
-    frame_size = FRAME_SIZES[args.frame]
+    return parser.parse_args(argv)
 
+
+def frame_maps(frame: str, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(class map, instance map) of the synthetic frame."""
     from dedge_data.synthetic import make_scene
 
-    if args.frame == "cityscapes":
-        scene = make_scene(args.seed, size=frame_size, ego_vehicle=True, crowd=True)
-        semantic, instance = scene.semantic, scene.instance
-    else:  # every object a thing of class 0, ids 0 (background) and 1..N
-        scene = make_scene(args.seed, size=frame_size)
-        semantic = np.zeros(frame_size, np.uint8)
-        instance = np.unique(scene.instance, return_inverse=True)[1].reshape(frame_size).astype(np.int32)
-    spec = get_spec(args.frame)
-    ours_map = depth_edges(semantic, instance, spec, args.radius)
-    baseline = baseline_depth_edges(semantic, instance, spec, args.radius)
-    if not np.array_equal(ours_map, baseline):
-        print(f"MAPS DIFFER at {int((ours_map != baseline).sum())} pixels", file=sys.stderr)
-        return 2
-    share = {name: float((ours_map == value).mean()) for name, value in (("edge", 1), ("ignore", IGNORE))}
-    print(f"{args.frame} frame {frame_size[1]}x{frame_size[0]} (seed {args.seed}), radius {args.radius}: "
-          f"maps identical; "
-          f"edge {share['edge']:.1%}, ignore {share['ignore']:.1%} of pixels; "
-          f"OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}, cv2 threads {cv2.getNumThreads()}")
+    size = FRAME_SIZES[frame]
+    if frame == "cityscapes":
+        scene = make_scene(seed, size=size, ego_vehicle=True, crowd=True)
+        return scene.semantic, scene.instance
+    scene = make_scene(seed, size=size)   # every object a thing of class 0, ids 0 (background) and 1..N
+    instance = np.unique(scene.instance, return_inverse=True)[1].reshape(size).astype(np.int32)
+    return np.zeros(size, np.uint8), instance
 
-    ours = timings_ms(lambda: depth_edges(semantic, instance, spec, args.radius), args.repeats)
-    base = timings_ms(lambda: baseline_depth_edges(semantic, instance, spec, args.radius),
-                      max(3, args.repeats // 5))
-    ratio = base[0] / ours[0]
-    print(f"{'':26}{'median wall ms':>16}{'median cpu ms':>15}{'fastest ms':>12}")
-    print(f"{'labelgen.depth_edges':26}{ours[0]:16.2f}{ours[1]:15.2f}{ours[2]:12.2f}   (target < {TARGET_MS:g} ms)")
-    print(f"{'find_boundaries baseline':26}{base[0]:16.2f}{base[1]:15.2f}{base[2]:12.2f}")
+
+def phases(args: argparse.Namespace, semantic: np.ndarray, instance: np.ndarray, spec: LabelSpec) -> dict:
+    """The timed callables: ours, the baseline, and the optional comparisons of the same map."""
+    radius = args.radius
+    timed = {"ours": lambda: depth_edges(semantic, instance, spec, radius),
+             "baseline": lambda: baseline_depth_edges(semantic, instance, spec, radius)}
     if args.class_dtype is not None:
         widened = semantic.astype(args.class_dtype)
-        if not np.array_equal(depth_edges(widened, instance, spec, args.radius), ours_map):
-            print(f"MAPS DIFFER between uint8 and {args.class_dtype} class ids", file=sys.stderr)
-            return 2
-        other = timings_ms(lambda: depth_edges(widened, instance, spec, args.radius), args.repeats)
-        label = f"{args.class_dtype} class ids"
-        print(f"{label:26}{other[0]:16.2f}{other[1]:15.2f}{other[2]:12.2f}   "
-              f"({other[0] / ours[0]:.2f}x the uint8 map)")
+        timed["widened"] = lambda: depth_edges(widened, instance, spec, radius)
     if args.frame == "sceneflow":
         from labelgen.depth import _edges_fast  # the general path, for comparison only
 
-        banded = timings_ms(lambda: _edges_fast(semantic, instance, spec, args.radius, "region"), args.repeats)
-        print(f"{'banded path (before)':26}{banded[0]:16.2f}{banded[1]:15.2f}{banded[2]:12.2f}   "
-              f"({banded[0] / ours[0]:.1f}x the one-class path)")
-    print(f"{'speed-up':26}{ratio:15.1f}x{base[1] / ours[1]:14.1f}x{base[2] / ours[2]:11.1f}x"
+        timed["banded"] = lambda: _edges_fast(semantic, instance, spec, radius, "region")
+    return timed
+
+
+def row(label: str, timing: Timings, note: str = "") -> str:
+    return (f"{label:26}{1000 * timing.median:16.2f}{1000 * timing.median_cpu:15.2f}"
+            f"{1000 * timing.best:12.2f}   {note}").rstrip()
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(argv)
+    cv2.setNumThreads(1)
+    load = Load()
+    semantic, instance = frame_maps(args.frame, args.seed)
+    spec = get_spec(args.frame)
+    timed = phases(args, semantic, instance, spec)
+    ours_map = timed["ours"]()
+    for name, run in timed.items():   # every timed map is the same map, checked before timing
+        if not np.array_equal(run(), ours_map):
+            print(f"MAPS DIFFER: {name} against labelgen.depth_edges at {int((run() != ours_map).sum())} pixels",
+                  file=sys.stderr)
+            return 2
+    share = {name: float((ours_map == value).mean()) for name, value in (("edge", 1), ("ignore", IGNORE))}
+    height, width = FRAME_SIZES[args.frame]
+    print(f"{args.frame} frame {width}x{height} (seed {args.seed}), radius {args.radius}: maps identical "
+          f"({', '.join(timed)}); edge {share['edge']:.1%}, ignore {share['ignore']:.1%} of pixels; "
+          f"OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']}, cv2 threads {cv2.getNumThreads()}")
+    t = interleaved(timed, args.repeats)
+    ours, base = t["ours"], t["baseline"]
+    print(f"{args.repeats} interleaved rounds of each; {load.note()}")
+    print(f"{'':26}{'median wall ms':>16}{'median cpu ms':>15}{'fastest ms':>12}")
+    print(row("labelgen.depth_edges", ours, f"(target < {TARGET_MS:g} ms)"))
+    print(row("find_boundaries baseline", base))
+    if "widened" in t:
+        print(row(f"{args.class_dtype} class ids", t["widened"],
+                  f"({t['widened'].median / ours.median:.2f}x the uint8 map)"))
+    if "banded" in t:
+        print(row("banded path (before)", t["banded"], f"({t['banded'].median / ours.median:.1f}x the one-class path)"))
+    ratio = base.median / ours.median
+    print(f"{'speed-up':26}{ratio:15.1f}x{base.median_cpu / ours.median_cpu:14.1f}x{base.best / ours.best:11.1f}x"
           f"   (target >= {TARGET_RATIO:g}x)")
-    met = ours[0] < TARGET_MS and ratio >= TARGET_RATIO
+    met = 1000 * ours.median < TARGET_MS and ratio >= TARGET_RATIO
     print("targets met (median wall-clock)" if met else "TARGET MISSED (median wall-clock)")
     return 0 if met or not args.strict else 1
 
