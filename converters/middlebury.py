@@ -95,10 +95,13 @@ def scene_folders(folder: Path, suffix: str = "") -> list[Path]:
 
 def calibration_attrs(calib: MiddleburyCalib) -> dict[str, Any]:
     """The ``calibration`` attribute: fx (px), baseline (m, from calib.txt's mm, as for every
-    dataset), doffs (px) and ndisp when given: depth (m) = baseline * fx / (d + doffs)."""
+    dataset), doffs (px), and ndisp and isint when given: depth (m) = baseline * fx / (d + doffs);
+    ndisp and isint are the scoring's clip and rounding (training.protocols_bench)."""
     attrs = {"fx": calib.fx, "baseline": calib.baseline_mm / MM_PER_M, "doffs": calib.doffs}
     if calib.ndisp is not None:
         attrs["ndisp"] = calib.ndisp
+    if "isint" in calib.extra:   # integer ground truth: MiddEval3's evaldisp rounds the estimates
+        attrs["isint"] = int(calib.extra["isint"])
     return attrs
 
 

@@ -4,7 +4,8 @@ Definitions (the KITTI devkits'; see docs/training.md):
 
 - ``EPE``: mean absolute disparity error |d - d*| in pixels.
 - ``D1-all`` / ``D1-bg`` / ``D1-fg`` (KITTI 2015 ``disp_error``): share of pixels that are *bad*,
-  where bad means ``|d - d*| > 3 px`` **and** ``|d - d*| / |d*| > 0.05``; bg are pixels with
+  where bad means ``|d - d*| > 3 px`` **and** ``|d - d*| / |d*| > 0.05`` (the devkit's rule; the
+  Dedge-AGMNet paper writes "or", the devkit code, which the server runs, "and"); bg are pixels with
   ``obj_map == 0``, fg those with ``obj_map > 0``.
 - ``>2px`` ... ``>5px`` (KITTI 2012 Out-*): share of pixels with ``|d - d*| > t`` px (absolute only).
 
@@ -15,8 +16,8 @@ Over many images, two averages are kept apart and labelled: ``pooled`` (every pi
 image counts once, as the KITTI server does) and ``per_image`` (the metric of each image, then
 the mean over images; images where a metric is undefined, e.g. no fg pixel, are left out of it).
 
-These are the ``kitti`` protocol; training.protocols holds it beside the other benchmarks' and
-codebases' rules and scores files with any of them (``score_files``). The file readers and the
+These are the ``kitti`` protocol (KITTI 2012's own per-image tables are the ``kitti2012`` preset);
+training.protocols holds it beside the other benchmarks' and codebases' rules and scores files with any of them (``score_files``). The file readers and the
 pairing of ground truth with estimates by name are here.
 """
 
@@ -58,7 +59,11 @@ def metric_names(with_obj_map: bool = True) -> list[str]:
 
 
 def d1_bad_pixels(est: np.ndarray, gt: np.ndarray) -> np.ndarray:
-    """The KITTI 2015 bad-pixel rule: |e| > 3 px and |e| / |d*| > 5 % (both must hold)."""
+    """The KITTI 2015 bad-pixel rule: |e| > 3 px and |e| / |d*| > 5 % (both must hold).
+
+    The devkit's ``disp_error.m`` (``E > tau(1) & E ./ abs(D_gt) > tau(2)``) is followed: the
+    Dedge-AGMNet paper writes a bad pixel as ">= 3 px or >= 5 %", which would count far more.
+    """
     abs_err = np.abs(est.astype(np.float64) - gt.astype(np.float64))
     with np.errstate(divide="ignore", invalid="ignore"):
         rel_err = abs_err / np.abs(gt.astype(np.float64))
@@ -81,17 +86,23 @@ def check_inputs(est, gt, valid, noc=None, obj_map=None, holes=None) -> None:
                          "fill holes first (see interpolate_background)")
 
 
+def pixel_errors(est: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The per-pixel maps image_counts sums: |d - d*| (float64) and the D1 bad pixels (bool)."""
+    return np.abs(est.astype(np.float64) - gt.astype(np.float64)), d1_bad_pixels(est, gt)
+
+
 def image_counts(est: np.ndarray, gt: np.ndarray, valid: np.ndarray, noc: np.ndarray | None = None,
-                 obj_map: np.ndarray | None = None) -> dict[str, dict[str, float]]:
+                 obj_map: np.ndarray | None = None,
+                 errors: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, dict[str, float]]:
     """Counts of one image per region (``All``, and ``Noc`` when ``noc`` is given).
 
     ``valid`` marks pixels with ground truth (disp_occ); ``noc`` the non-occluded ones (disp_noc
-    validity; it is intersected with ``valid``); ``obj_map`` > 0 marks foreground.
+    validity; it is intersected with ``valid``); ``obj_map`` > 0 marks foreground. ``errors``:
+    :func:`pixel_errors` of ``est`` and ``gt`` when the caller keeps them (not computed again).
     """
     valid = np.asarray(valid, dtype=bool)
     check_inputs(est, gt, valid, noc, obj_map)
-    abs_err = np.abs(est.astype(np.float64) - gt.astype(np.float64))
-    bad = d1_bad_pixels(est, gt)
+    abs_err, bad = pixel_errors(est, gt) if errors is None else errors
     fg = None if obj_map is None else np.asarray(obj_map) > 0
     masks = {"All": valid}
     if noc is not None:
@@ -114,6 +125,28 @@ def image_counts(est: np.ndarray, gt: np.ndarray, valid: np.ndarray, noc: np.nda
             c["bg_d1_bad"] = float((bad & mask & ~fg).sum())
         counts[region] = c
     return counts
+
+
+def counts_within(abs_err: np.ndarray, bad: np.ndarray, mask: np.ndarray,
+                  fg: np.ndarray | None = None) -> dict[str, float]:
+    """image_counts' counts of one region ``mask`` from the frame's :func:`pixel_errors` (the same
+    figures: the same errors summed in the same order), touching the frame only with counts of
+    boolean maps and one gather, so a small region of a large frame costs little (the edge band
+    of training.edge_scores)."""
+    errors = abs_err.ravel()[mask.ravel()]   # a flat mask picks faster than a 2-D one, same order
+    c = {key: 0.0 for key in _COUNT_KEYS}
+    c["pixels"] = float(errors.size)
+    c["abs_error_sum"] = float(errors.sum())
+    bad = bad & mask
+    c["d1_bad"] = float(np.count_nonzero(bad))
+    for t in OUTLIER_THRESHOLDS_PX:
+        c[f"over_{t}px"] = float(np.count_nonzero(errors > t))
+    if fg is not None:
+        c["fg_pixels"] = float(np.count_nonzero(mask & fg))
+        c["fg_d1_bad"] = float(np.count_nonzero(bad & fg))
+        c["bg_pixels"] = c["pixels"] - c["fg_pixels"]
+        c["bg_d1_bad"] = c["d1_bad"] - c["fg_d1_bad"]
+    return c
 
 
 def percent_share(numerator: float, denominator: float) -> float | None:
@@ -145,8 +178,12 @@ def disparity_metrics(est: np.ndarray, gt: np.ndarray, valid: np.ndarray,
     Each region maps ``EPE`` (px), ``D1-all`` (and ``D1-bg``/``D1-fg`` with ``obj_map``),
     ``>2px`` ... ``>5px`` (percent) and ``pixels`` (how many pixels were scored).
     """
-    counts = image_counts(est, gt, valid, noc, obj_map)
-    return {region: metrics_from_counts(c, obj_map is not None) for region, c in counts.items()}
+    return region_metrics(image_counts(est, gt, valid, noc, obj_map), obj_map is not None)
+
+
+def region_metrics(counts: dict[str, dict[str, float]], with_obj_map: bool) -> dict[str, dict[str, float | None]]:
+    """The metrics of each region of one image's counts."""
+    return {region: metrics_from_counts(c, with_obj_map) for region, c in counts.items()}
 
 
 @dataclass
@@ -165,7 +202,7 @@ class MetricAccumulator:
         self._counts.append(counts)
         self._has_obj_map.append(obj_map is not None)
         self.names.append(name if name is not None else str(len(self.names)))
-        return {region: metrics_from_counts(c, obj_map is not None) for region, c in counts.items()}
+        return region_metrics(counts, obj_map is not None)
 
     def __len__(self) -> int:
         return len(self._counts)
@@ -184,7 +221,7 @@ class MetricAccumulator:
     def per_image(self) -> list[dict]:
         """Each image's metrics, in the order added, with its name."""
         return [
-            {"name": name, **{r: metrics_from_counts(c, with_obj) for r, c in counts.items()}}
+            {"name": name, **region_metrics(counts, with_obj)}
             for name, counts, with_obj in zip(self.names, self._counts, self._has_obj_map)
         ]
 

@@ -243,7 +243,7 @@ def test_calibration_attribute_is_fx_baseline_in_metres_doffs_ndisp(converted):
     (calib,) = planned("training", f"{MIDDEVAL3}/trainingF/Adirondack/calib.txt")
     attrs = shards.attrs("middlebury/eval3/trainingF/Adirondack")
     assert attrs["calibration"] == {"fx": calib.fx, "baseline": 0.193001, "doffs": calib.doffs,
-                                    "ndisp": calib.ndisp}
+                                    "ndisp": calib.ndisp, "isint": 0}
     assert attrs["disparity_source"] == "gt-measured" and attrs["absent"] == []
 
 
@@ -308,7 +308,7 @@ def test_real_motorcycle_frame(tmp_path, real_data):
     assert arrays["left"].shape == (497, 741, 3) and arrays["valid_right"].mean() == pytest.approx(0.98385, abs=1e-5)
     np.testing.assert_array_equal(arrays["edge"], labelgen.disparity_edges(arrays["disp"], finite, radius=2))
     calibration = shards.attrs(key)["calibration"]
-    assert calibration == {"fx": 999.421, "baseline": 0.193001, "doffs": 32.778, "ndisp": 70}
+    assert calibration == {"fx": 999.421, "baseline": 0.193001, "doffs": 32.778, "ndisp": 70, "isint": 0}
     # depth (m) of the nearest pixel: baseline * fx / (d + doffs)
     nearest = calibration["baseline"] * calibration["fx"] / (arrays["disp"].max() + calibration["doffs"])
     assert nearest == pytest.approx(0.193001 * 999.421 / (62.87735 + 32.778), rel=1e-6)

@@ -28,6 +28,7 @@ from tests.helpers.stereo_shards import FRAME, write_shard_set
 from tests.helpers.tiny_training import tiny_train_config
 from training.checkpoint import LAST_CHECKPOINT, model_from_checkpoint
 from training.predict import predict_disparity
+from training.eval_subsets import middlebury_context
 from training.protocols import ProtocolScores
 from training.trainer import train
 
@@ -98,8 +99,11 @@ def expected_scores(folder: Path, estimates: dict[str, np.ndarray], protocol: st
     for key in shard_set.keys():
         arrays = shard_set.read(key)
         noc = arrays["noc_valid"].astype(bool) if "noc_valid" in arrays else None
+        dataset = shard_set.sample_info(key)["dataset"]
+        # Middlebury: the SDK's clip to [0, ndisp] and rounding by the stored calibration (issue 26)
+        context = middlebury_context(key, shard_set.attrs(key)) if dataset == "middlebury" else None
         scores.add(estimates[key], arrays["disp"], arrays["valid"].astype(bool), noc=noc, name=key,
-                   dataset=shard_set.sample_info(key)["dataset"])
+                   dataset=dataset, context=context)
     return json.loads(json.dumps({**scores.summary(), "per_image": scores.per_image()}))
 
 
@@ -123,7 +127,9 @@ def eval_json(checkpoint: Path, folder: Path, *protocol: str) -> dict:
     args = ["eval", str(checkpoint), str(folder), "--json", "--per-image", "--device", "cpu"]
     result = CliRunner().invoke(main, args + (["--protocol", *protocol] if protocol else []))
     assert result.exit_code == 0, result.output
-    return json.loads(result.stdout)
+    summary = json.loads(result.stdout)
+    summary.pop("edges")   # the scores near depth edges: tests/training/test_edge_scores.py
+    return summary
 
 
 # --------------------------------------------------------------------------- dedge eval
@@ -182,8 +188,9 @@ def test_noc_is_the_stored_noc_valid_only_mask_255(dataset, trees, checkpoint, s
         valid, codes = raw_truth_and_mask(trees, dataset, key)
         gt = shard_set.read(key, fields=("disp",))["disp"].astype(np.float64)
         noc = valid & (codes == NON_OCCLUDED)
-        if dataset == "middlebury":   # every pixel is estimated; estimates are clipped at 0
-            bad = np.abs(np.maximum(est, 0) - gt) > threshold
+        if dataset == "middlebury":   # every pixel is estimated; clipped to [0, ndisp] (evaldisp.cpp)
+            ndisp = shard_set.attrs(key)["calibration"]["ndisp"]
+            bad = np.abs(np.clip(est, 0, ndisp) - gt) > threshold
             shares.append(100 * bad[noc].sum() / noc.sum())
         else:                         # ETH3D: estimates beyond the image width are no estimate
             estimated = noc & (np.abs(est) <= est.shape[1])

@@ -186,7 +186,7 @@ def test_kitti_protocol_is_the_devkit_accumulator_exactly():
 
 
 def test_unknown_protocol_and_catalog_defaults():
-    with pytest.raises(ValueError, match="unknown protocol 'kitty'; known: kitti, middlebury, eth3d"):
+    with pytest.raises(ValueError, match="unknown protocol 'kitty'; known: kitti, kitti2012, middlebury, eth3d"):
         ProtocolScores("kitty")
     assert {f.eval_protocol for f in catalog.DATASETS} <= set(NAMES)
     assert default_protocol("kitti2015") == "kitti" and default_protocol("sceneflow") == "sceneflow-psmnet"
@@ -269,7 +269,7 @@ def test_metrics_unknown_protocol_is_one_clear_error(real_data):
     result = CliRunner().invoke(main, ["metrics", str(root / "disp_gt.png"), str(root / "disp_est.png"),
                                        "--protocol", "kitty"])
     assert result.exit_code == 2
-    assert "Invalid value for '--protocol': 'kitty' is not one of 'kitti', 'middlebury'" in result.output
+    assert "Invalid value for '--protocol': 'kitty' is not one of 'kitti', 'kitti2012', 'middlebury'" in result.output
     assert "Traceback" not in result.output
 
 
@@ -319,10 +319,12 @@ def test_eval_protocol_raft_stereo_is_its_rule_on_the_predictions(checkpoint, ki
         error = np.abs(predict_disparity(model, sample["left"], sample["right"]).astype(np.float64)
                        - sample["disp"] * 3.0)            # every |d*| < 192: every pixel scored
         epe.append(error.mean())
-        over, pixels = over + int((error > 1).sum()), pixels + error.size
+        over, pixels = over + int((error > 3).sum()), pixels + error.size
     assert summary["protocol"] == "raft-stereo" and summary["images"] == 3
     assert summary["headline"]["EPE"] == pytest.approx(np.mean(epe), rel=1e-5)
-    assert summary["headline"][">1px"] == pytest.approx(100 * over / pixels, rel=1e-5)
+    # KITTI 2015 samples: RAFT-Stereo's validate_kitti (> 3 px, pooled), not validate_things
+    assert summary["validator"] == "validate_kitti" and summary["max_disp"] is None
+    assert summary["headline"][">3px"] == pytest.approx(100 * over / pixels, rel=1e-5)
     assert [p["protocol"] for p in summary["per_image"]] == ["raft-stereo"] * 3
     # the dataset's own default (kitti2015: kitti), and the table output
     auto = json.loads(CliRunner().invoke(main, ["eval", str(checkpoint), str(kitti_shards), "--json",
@@ -334,6 +336,10 @@ def test_eval_protocol_raft_stereo_is_its_rule_on_the_predictions(checkpoint, ki
     assert text.exit_code == 0 and "mean over batches of 8 images" in text.output
     unknown = CliRunner().invoke(main, ["eval", str(checkpoint), str(kitti_shards), "--protocol", "nope"])
     assert unknown.exit_code == 2 and "Invalid value for '--protocol'" in unknown.output
+    # RAFT-Stereo's Things subset needs FlyingThings3D TEST samples: one line saying so
+    subset = CliRunner().invoke(main, ["eval", str(checkpoint), str(kitti_shards), "--subset", "raft-things-400"])
+    assert subset.exit_code == 1 and "Traceback" not in subset.output
+    assert "Error: --subset raft-things-400: no FlyingThings3D TEST samples in the selection" in subset.output
 
 
 @pytest.mark.usefixtures("one_torch_thread")
@@ -346,7 +352,7 @@ def test_eval_auto_over_two_datasets_scores_each_by_its_own(checkpoint, tmp_path
         "kitti": 1, "sceneflow-psmnet": 2}
     assert summary["by_protocol"]["sceneflow-psmnet"]["max_disp"] == 192
     text = CliRunner().invoke(main, args).output
-    assert "protocol: kitti (KITTI 2012 / 2015 devkit; docs/protocols.md)" in text
+    assert "protocol: kitti (KITTI 2015 devkit; docs/protocols.md)" in text
     assert "protocol: sceneflow-psmnet (SceneFlow, as PSMNet's main.py tests, ground truth < 192 px only" in text
 
 

@@ -1,0 +1,106 @@
+"""The KITTI presets: ``kitti`` (the 2015 devkit's D1, pooled like the server) and ``kitti2012``
+(the 2012 devkit's Out-Noc / Out-All and Avg-Noc / Avg-All, each image's rate, then the mean over
+images). Sources and departures: docs/protocols.md."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from dedge_data import catalog
+from training.metrics import (REGIONS, MetricAccumulator, counts_within, image_counts, interpolate_background,
+                              metrics_from_counts, percent_share, pixel_errors)
+from training.protocol_base import Protocol, per_image_mean
+
+PROTOCOL_KITTI2012 = "kitti2012"
+# KITTI 2012 devkit cpp/evaluate_stereo.cpp: disparityErrorsOutlier counts d_err > 1..5 px; its
+# tables (and the paper's Table 4) show 2..5 px, > 3 px Out-Noc first.
+KITTI2012_THRESHOLDS_PX = (2, 3, 4, 5)
+KITTI2012_HEADLINE = "out-noc-3"
+
+
+class KittiProtocol(Protocol):
+    """The devkit metrics of training.metrics, exactly as `dedge eval` gave them before presets
+    existed (MetricAccumulator does the summary)."""
+
+    name = catalog.PROTOCOL_KITTI
+    title = "KITTI 2015 devkit"
+    source = "KITTI 2015 devkit disp_error.m (D1: > 3 px and > 5 %), pooled over pixels as the server"
+
+    def score_image(self, est, gt, valid, noc, obj_map, holes, max_disp, context):
+        return self.score_image_maps(est, gt, valid, noc, obj_map, holes, max_disp, context)[0]
+
+    def score_image_maps(self, est, gt, valid, noc, obj_map, holes, max_disp, context):
+        est = self._fill_holes(est, holes)
+        scored, errors = self.mask(gt, valid, max_disp), pixel_errors(est, gt)
+        counts = image_counts(est, gt, scored, noc, obj_map, errors=errors)
+        maps = {"scored": scored, "abs_error": errors[0], "bad": errors[1], "noc": noc, "obj_map": obj_map}
+        return {"counts": counts, "has_obj_map": obj_map is not None}, maps
+
+    def record_within(self, maps, region):
+        """image_counts' regions (All, Noc) within ``region``, by metrics.counts_within."""
+        masks = {"All": region}
+        if maps["noc"] is not None:
+            masks["Noc"] = region & np.asarray(maps["noc"], dtype=bool)
+        fg = None if maps["obj_map"] is None else np.asarray(maps["obj_map"]) > 0
+        counts = {r: counts_within(maps["abs_error"], maps["bad"], masks[r], fg) for r in REGIONS if r in masks}
+        return {"counts": counts, "has_obj_map": maps["obj_map"] is not None}
+
+    def image_metrics(self, record):
+        return {region: metrics_from_counts(c, record["has_obj_map"]) for region, c in record["counts"].items()}
+
+    def summarize(self, records):
+        accumulator = MetricAccumulator()
+        accumulator.extend({"names": [""] * len(records), "counts": [r["counts"] for r in records],
+                            "has_obj_map": [r["has_obj_map"] for r in records]})
+        summary = accumulator.summary()
+        pooled = summary["pooled"].get("All", {})
+        return {"pooled": summary["pooled"], "per_image_mean": summary["per_image_mean"],
+                "headline": {"average": "pooled", "region": "All", "EPE": pooled.get("EPE"),
+                             "D1-all": pooled.get("D1-all")}}
+
+
+class Kitti2012Protocol(Protocol):
+    """KITTI 2012's ``evaluate_stereo.cpp``: holes filled by ``interpolateBackground`` first, then
+    per image and region the share of errors > t px (``out-t``), the mean error (``avg``) and the
+    density (pixels with an estimate before the filling); the tables are the plain mean over
+    images (``statMean``)."""
+
+    name = PROTOCOL_KITTI2012
+    title = "KITTI 2012 devkit"
+    source = ("KITTI 2012 devkit cpp/evaluate_stereo.cpp: disparityErrorsOutlier, disparityErrorsAverage "
+              "(interpolated estimate), statMean over images")
+    error_metric = "avg-all"
+
+    def score_image(self, est, gt, valid, noc, obj_map, holes, max_disp, context):
+        has_estimate = np.ones(gt.shape, bool) if holes is None else ~np.asarray(holes, bool)
+        if holes is not None and has_estimate.any():
+            est = interpolate_background(est, has_estimate)
+        else:
+            est = self._fill_holes(est, holes)
+        errors = np.abs(est.astype(np.float64) - gt)
+        scored = self.mask(gt, valid, max_disp)
+        record = {}
+        for region in REGIONS:
+            if region == "Noc" and noc is None:
+                continue
+            mask = scored if region == "All" else scored & np.asarray(noc, dtype=bool)
+            n, region_errors = int(mask.sum()), errors[mask]
+            figures = {f"out-{t}": percent_share(int((region_errors > t).sum()), n) for t in KITTI2012_THRESHOLDS_PX}
+            record[region] = {**figures, "avg": float(region_errors.mean()) if n else None,
+                              "density": percent_share(int((mask & has_estimate).sum()), n), "pixels": n}
+        return record
+
+    def summarize(self, records):
+        block = per_image_mean(records)
+        headline: dict = {"average": "per_image_mean", "region": "Noc and All"}
+        for region in ("Noc", "All"):
+            figures = block.get(region, {})
+            headline.update({f"out-{region.lower()}-{t}": figures.get(f"out-{t}") for t in KITTI2012_THRESHOLDS_PX})
+        for region in ("Noc", "All"):
+            headline[f"avg-{region.lower()}"] = block.get(region, {}).get("avg")
+        headline = {"average": headline.pop("average"), "region": headline.pop("region"),
+                    KITTI2012_HEADLINE: headline.pop(KITTI2012_HEADLINE), **headline}
+        return {"per_image_mean": block, "headline": headline}
+
+
+__all__ = ["KITTI2012_THRESHOLDS_PX", "Kitti2012Protocol", "KittiProtocol", "PROTOCOL_KITTI2012"]
