@@ -31,6 +31,7 @@ from dedge_data.files import atomic_write
 from dedge_data.qa import ReportOptions, write_report
 from dedge_data.shards.merge import merge
 from dedge_data.synthetic import write_tree
+from labelgen.values import DEFAULT_RADIUS
 
 # The folders the demo owns under OUT; a rerun replaces them, and nothing else is touched.
 RAW_DIR, PARTS_DIR, SHARDS_DIR, REPORT_DIR, RUN_DIR = "raw", "parts", "shards", "report", "run"
@@ -188,7 +189,7 @@ def train_and_evaluate(out: Path, plan: DemoPlan, seed: int, device: str, progre
 
     def measure() -> dict[str, dict]:
         return {name: _headline(evaluate(model, shards, split=split, datasets=datasets, device=device,
-                                         max_disp=plan.max_disp, progress=progress))
+                                         max_disp=plan.max_disp, progress=progress, edge_radius=DEFAULT_RADIUS))
                 for name, (split, datasets) in eval_sets.items()}
 
     before = measure()
@@ -198,10 +199,13 @@ def train_and_evaluate(out: Path, plan: DemoPlan, seed: int, device: str, progre
 
 
 def _headline(metrics: dict[str, Any]) -> dict[str, Any]:
-    """The pooled All-pixels figures of an evaluation (what the summary prints)."""
+    """The pooled All-pixels figures of an evaluation (what the summary prints), and the EPE in the
+    depth-edge band (within 2 px of a label edge; training.edge_scores) with its pixel count."""
     pooled = metrics["pooled"]["All"]
+    band = metrics["edges"]["edge"]
     return {"images": metrics["images"], **{k: pooled[k] for k in ("EPE", "D1-all") if k in pooled},
-            **({"D1-fg": pooled["D1-fg"], "D1-bg": pooled["D1-bg"]} if "D1-fg" in pooled else {})}
+            **({"D1-fg": pooled["D1-fg"], "D1-bg": pooled["D1-bg"]} if "D1-fg" in pooled else {}),
+            "EPE-edge": band.get("pooled", {}).get("All", {}).get("EPE"), "edge_pixels": band["pixels"]}
 
 
 def run_demo(out: str | os.PathLike, *, quick: bool = False, seed: int = 0, device: str = "auto",

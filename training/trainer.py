@@ -10,7 +10,9 @@ training.checkpoint, what a config builds in training.components, batching in tr
 
 A validation record (``"event": "val"`` in log.jsonl) holds the devkit metrics and, for the
 variants with an edge head, ``"edge"``: the BSDS ODS-F / OIS-F / AP of the edge head against
-the samples' edge labels (training.evaluate.edge_summary, docs/edge-eval.md).
+the samples' edge labels (training.evaluate.edge_summary, docs/edge-eval.md), and ``"edges"``:
+the same protocol figures in the depth-edge band and away from it (``all`` / ``edge`` / ``flat``),
+the error by distance to the nearest depth edge and ``dbe_acc`` / ``dbe_comp`` (training.edge_scores).
 """
 
 from __future__ import annotations
@@ -36,11 +38,12 @@ from training.batches import batch_to_device, default_collate_fn, epoch_loader
 from training.checkpoint import (BEST_CHECKPOINT, CHECKPOINT_FORMAT, CHECKPOINT_VERSION,
                                  LAST_CHECKPOINT, check_resumable, load_checkpoint, plain,
                                  rng_state, save_atomic, seed_all, set_rng_state)
-from training.components import build_model_for, build_train_dataset, build_val_dataset, model_config_for
+from training.components import build_datasets, build_model_for, model_config_for
 from training.config import NONFINITE_SKIP, TrainConfig
 from training.distributed import (DistInfo, ResumableEpochSampler, any_rank, barrier, cleanup_distributed,
                                   gather_metric_counts, mean_over_ranks, resolve_device,
                                   setup_distributed)
+from training.edge_scores import EdgeScores
 from training.evaluate import accumulate_dataset, edge_summary, has_edge_head, summarize
 from training.losses import total_loss
 from training.protocols import AUTO
@@ -131,10 +134,8 @@ class Trainer:
         self.model_config = self._model_config_dict(model)
         multiple = int(getattr(self.model, "size_multiple", 16))
         self.collate_fn = collate_fn or default_collate_fn(multiple)
-        self.train_data = train_data if train_data is not None else build_train_dataset(config)
-        if val_data is None and config.val:
-            val_data = build_val_dataset(config)
-        self.val_data = val_data
+        data = build_datasets(config, train_data, val_data)   # less the config's exclusion lists
+        self.train_data, self.val_data = data.train, data.val
         if self.dist.enabled:
             self.model = nn.parallel.DistributedDataParallel(
                 self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None)
@@ -159,6 +160,8 @@ class Trainer:
         self.history: deque[dict] = deque(maxlen=HISTORY_LENGTH)
         self.first_loss: float | None = None
         self.skipped_steps = 0      # steps skipped together for a non-finite loss (nonfinite="skip")
+        if (excluded := data.exclusions_record()) is not None:   # the lists and what they left out
+            self._log(excluded)
 
     # ---- setup helpers
     def _model_config_dict(self, given: nn.Module | None) -> dict | None:
@@ -329,19 +332,22 @@ class Trainer:
                                              rank=self.dist.rank, shuffle=False))
         # the edge variants' edge head is scored too: BSDS ODS-F etc. (training.evaluate.edge_summary)
         edge_counts: list | None = [] if has_edge_head(_unwrap(self.model)) else None
+        # the disparity near depth edges and away from them, and iBims-1's DBE (training.edge_scores)
+        regions = EdgeScores()
         # each sample by its dataset's protocol (the devkit's, uncapped, for KITTI), read by the
         # training's worker count; positions keep the shares in the order of the whole set
         scores = accumulate_dataset(_unwrap(self.model), Subset(dataset, share), device=self.device,
                                     collate_fn=self.collate_fn, progress=self.progress,
-                                    edge_counts=edge_counts, protocol=AUTO,
+                                    edge_counts=edge_counts, protocol=AUTO, edge_scores=regions,
                                     workers=self.config.workers, positions=share)
         gather_metric_counts(scores, self.dist)
+        gather_metric_counts(regions, self.dist)
         if edge_counts is not None:
             edge_counts = _gather_lists(edge_counts, self.dist)
         if not self.dist.is_main:
             return None
         record = {"event": "val", "epoch": self.epoch, "global_step": self.global_step,
-                  **summarize(scores, keep_per_image=False)}
+                  **summarize(scores, keep_per_image=False, edge_scores=regions)}
         if edge_counts:
             record["edge"] = edge_summary(edge_counts)
         self._log(record)

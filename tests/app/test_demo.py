@@ -112,6 +112,21 @@ def test_quick_demo_training_cuts_epe_by_at_least_30_percent(demo_runs) -> None:
 
 
 @pytest.mark.slow
+def test_quick_demo_prints_the_edge_band_epe_beside_the_overall(demo_runs) -> None:
+    out, result = demo_runs[0]
+    summary = json.loads((out / "summary.json").read_text())
+    for name, before in summary["before"].items():
+        after = summary["after"][name]
+        assert 0 < before["edge_pixels"] == after["edge_pixels"], name      # the same band both times
+        row = next(cells for cells in map(str.split, result.stdout.splitlines())
+                   if cells[:1] == [name] and len(cells) == 9)     # the training table's row
+        # eval set, EPE before / after, D1 before / after (value and %), edge before / after
+        assert row[1:3] + row[7:9] == [f"{before['EPE']:.3f}", f"{after['EPE']:.3f}",
+                                       f"{before['EPE-edge']:.3f}", f"{after['EPE-edge']:.3f}"], row
+    assert "edge before" in result.stdout and "edge after" in result.stdout
+
+
+@pytest.mark.slow
 def test_quick_demo_is_deterministic_with_a_seed(demo_runs) -> None:
     (first, a), (second, b) = demo_runs
     assert a.returncode == 0 and b.returncode == 0

@@ -25,7 +25,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 # the kitti protocol's summary (the test samples' dataset, "synthetic", is not in the catalog)
 VAL_KEYS = {"event", "epoch", "global_step", "protocol", "max_disp", "images", "pooled", "per_image_mean",
-            "headline"}
+            "headline", "edges"}   # edges: the depth-edge band scores (docs/edge-scores.md)
 
 
 @pytest.fixture(scope="module")
