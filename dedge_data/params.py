@@ -6,7 +6,11 @@ They live here, not in ``dedge_data.cli``, because ``training`` sits below the a
 
 from __future__ import annotations
 
+import contextlib
 import math
+import warnings
+from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import click
@@ -32,3 +36,25 @@ class FiniteFloatRange(click.FloatRange):
 # A seed every generator the commands seed takes (numpy's SeedSequence refuses negatives, torch's
 # manual_seed a seed past 64 bits); refused at parse time, naming the option, not deep in a run.
 SEED = click.IntRange(0, 2**32 - 1)
+
+
+# --exclude of convert, qa and eval: exclusion lists (dedge_data/shards/exclusions.py), repeatable
+EXCLUDE_LIST = click.Path(exists=True, dir_okay=False, path_type=Path)
+EXCLUDE_HELP = ("Leave out the samples this list names (a text file of sample keys, FlyingThings3D's "
+                "all_unused_files.txt, or a QA review file; repeatable; docs/qa.md).")
+
+
+def exclude_option(command: Callable[..., Any]) -> Callable[..., Any]:
+    """The ``--exclude LIST`` option (repeatable), as every command that honours lists takes it."""
+    return click.option("--exclude", "exclude", multiple=True, type=EXCLUDE_LIST, metavar="LIST",
+                        help=EXCLUDE_HELP)(command)
+
+
+@contextlib.contextmanager
+def warnings_as_lines() -> Iterator[None]:
+    """Show each UserWarning raised inside as one ``warning: ...`` line on stderr (no source
+    line), e.g. the list keys that match no sample."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", UserWarning)
+        warnings.showwarning = lambda message, *args, **kwargs: click.echo(f"warning: {message}", err=True)
+        yield

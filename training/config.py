@@ -9,6 +9,7 @@ Example (YAML)::
       - {path: shards/cityscapes, weight: 0.5, split: train}
     val:
       - {path: shards/sceneflow, split: val}
+    exclude: [lists/bad.txt]          # left out of every source above (per source: its own exclude)
     crop: [256, 512]
     batch_size: 8
     max_disp: 192
@@ -38,18 +39,31 @@ NONFINITE_STOP, NONFINITE_SKIP = "stop", "skip"
 NONFINITE_ACTIONS = (NONFINITE_STOP, NONFINITE_SKIP)
 
 
+def list_paths(value: Any, what: str) -> list[str]:
+    """Exclusion lists as a config holds them: one path or a list of paths (None: none), as strings."""
+    if value is None:
+        return []
+    paths = [value] if isinstance(value, (str, Path)) else value
+    if not isinstance(paths, (list, tuple)) or not all(isinstance(p, (str, Path)) and str(p) for p in paths):
+        raise ValueError(f"{what}: exclude must be a path or a list of paths, got {value!r}")
+    return [str(p) for p in paths]
+
+
 @dataclass
 class ShardSource:
-    """One shard set in the training mixture: where, how much, and which part of it."""
+    """One shard set in the training mixture: where, how much, which part of it, and the
+    exclusion lists (dedge_data/shards/exclusions.py) whose samples it leaves out."""
 
     path: str
     weight: float = 1.0
     split: str | None = None
     datasets: list[str] | None = None
+    exclude: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if self.weight <= 0:
             raise ValueError(f"shard source {self.path}: weight must be > 0, got {self.weight}")
+        self.exclude = list_paths(self.exclude, f"shard source {self.path}")
 
 
 @dataclass
@@ -59,6 +73,7 @@ class TrainConfig:
     variant: str = "dedge-agmnet"
     train: list[ShardSource] = field(default_factory=list)
     val: list[ShardSource] = field(default_factory=list)
+    exclude: list[str] = field(default_factory=list)  # lists left out of every train and val source
     out_dir: str = "runs/dedge"
     # Model
     model_size: str = "full"                  # "full" (paper widths) or "tiny" (tests)
@@ -98,6 +113,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         self.train = [_source(s) for s in self.train]
         self.val = [_source(s) for s in self.val]
+        self.exclude = list_paths(self.exclude, "config")
         self.crop = tuple(int(v) for v in self.crop)
         self.betas = tuple(float(v) for v in self.betas)
         get_preset(self.schedule)
@@ -154,7 +170,7 @@ class TrainConfig:
 
     @classmethod
     def from_file(cls, path: str | Path) -> "TrainConfig":
-        """Read a ``.yaml``/``.yml`` or ``.json`` file; relative shard paths resolve from its folder."""
+        """Read a ``.yaml``/``.yml`` or ``.json`` file; relative shard and list paths resolve from its folder."""
         path = Path(path)
         try:
             text = path.read_text()
@@ -175,9 +191,10 @@ class TrainConfig:
         else:
             raise ValueError(f"{path}: config must be .yaml, .yml or .json")
         config = cls.from_dict(data, source=str(path))
-        for source in config.train + config.val:  # relative folders are the config's; URLs stay
-            if not is_url(source.path) and not Path(source.path).is_absolute():
-                source.path = str(path.parent / source.path)
+        for source in config.train + config.val:
+            source.path = _from_folder(source.path, path.parent)
+            source.exclude = [_from_folder(p, path.parent) for p in source.exclude]
+        config.exclude = [_from_folder(p, path.parent) for p in config.exclude]
         return config
 
     def override(self, **changes: Any) -> "TrainConfig":
@@ -188,6 +205,13 @@ class TrainConfig:
     def to_dict(self) -> dict[str, Any]:
         """JSON-able plain containers (lists, not tuples), for logs and checkpoints."""
         return json.loads(json.dumps(dataclasses.asdict(self)))
+
+
+def _from_folder(location: str, folder: Path) -> str:
+    """A relative path of a config file read from the file's folder; absolute paths and URLs stay."""
+    if is_url(location) or Path(location).is_absolute():
+        return location
+    return str(folder / location)
 
 
 def _source(item: ShardSource | dict | str) -> ShardSource:

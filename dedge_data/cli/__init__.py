@@ -16,9 +16,8 @@ import click
 from converters.base import SampleError
 from converters.formats.errors import FormatError
 from dedge_data import __version__, stops
-from dedge_data.shards.storage import (
-    parse_size, parse_storage_options, set_default_cache, set_default_storage_options,
-)
+from dedge_data.shards.cache import parse_size, set_default_cache
+from dedge_data.shards.storage import parse_storage_options, set_default_storage_options
 from dedge_data.shards.lock import FolderLockedError
 from dedge_data.shards.manifest import ManifestError
 
@@ -51,6 +50,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
            'Write an offline HTML report of the shard folder OUT: per-sample panels (most suspicious first), per-sample figures, dataset histograms and the depth / semantic / classic edge-quality table.'),
     "show": ("dedge_data.cli.qa:show",
              'Draw the panel of sample KEY of the shard folder OUT into a PNG file.'),
+    "review": ("dedge_data.cli.review:review",
+               'Count the decisions of the review file FILE saved from a QA report, and write its excluded '
+               'keys as an exclusion list with --to-list OUT.'),
     "model-info": ("training.cli:model_info",
                    'Parameter counts (all / inference-only) and MACs at 512x256 and 1248x384 of VARIANT.'),
     "train": ("training.cli:train",

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,7 @@ from converters.base import DatasetConverter, SampleError
 from dedge_data import catalog
 from converters.pipeline import DEFAULT_SHARD_SIZE, ON_ERROR_CHOICES, ConversionError, ConvertOptions, run_conversion
 from dedge_data.cli.storage import OUT_LOCATION
+from dedge_data.params import EXCLUDE_HELP, EXCLUDE_LIST, warnings_as_lines
 from dedge_data.shards.info import warnings_summary
 from dedge_data.shards.layout import COMPRESSIONS
 from labelgen.neighbourhood import MAX_RADIUS
@@ -52,10 +52,12 @@ def common_options(command: Callable[..., Any]) -> Callable[..., Any]:
                      show_default=True, help=f"Edge band radius in pixels, 1..{MAX_RADIUS} (docs/labels.md)."),
         click.option("--limit", type=click.IntRange(min=1), default=None,
                      help="Convert only the first N samples (sorted order)."),
+        click.option("--exclude", "exclude", multiple=True, type=EXCLUDE_LIST, metavar="LIST",
+                     help=EXCLUDE_HELP + " The manifest records each sample left out and its list."),
         click.option("--compression", type=click.Choice(["default", *COMPRESSIONS]), default="default",
                      show_default=True, help="Shard compression; gzip needs no plugin to read; lzf output is not byte-reproducible."),
         click.option("--chunk-checksums/--no-chunk-checksums", default=True, show_default=True,
-                     help="A Fletcher32 checksum per chunk, so every read of damaged data fails (format v2); "
+                     help="A Fletcher32 checksum per chunk, so every read of damaged data fails (format v3); "
                           "off: about 20 % faster crops, damage then found by `dedge verify` only (format v1)."),
         click.option("--on-error", type=click.Choice(ON_ERROR_CHOICES), default="fail", show_default=True,
                      help="fail: stop at the first bad sample; skip: record it in the manifest and go on."),
@@ -78,12 +80,11 @@ def _convert(ctx: click.Context, dataset: str, split: str, dataset_options: dict
         num_shards=params["num_shards"], edge_radius=params["edge_radius"], limit=params["limit"],
         compression=params["compression"], on_error=params["on_error"], dask=params["dask_address"],
         progress=params["progress"], chunk_checksums=params["chunk_checksums"],
-        scratch=None if params["scratch"] is None else str(params["scratch"]))
+        scratch=None if params["scratch"] is None else str(params["scratch"]),
+        exclude=tuple(str(path) for path in params["exclude"]))
     command = {"command": f"dedge convert {ctx.info_name}",
-               "params": {name: str(value) if isinstance(value, Path) else value for name, value in params.items()}}
-    with warnings.catch_warnings():
-        warnings.simplefilter("always", UserWarning)  # each converter warns once per run
-        warnings.showwarning = lambda message, *args, **kwargs: click.echo(f"warning: {message}", err=True)
+               "params": {name: _plain(value) for name, value in params.items()}}
+    with warnings_as_lines():  # each converter warns once per run; list keys matching nothing
         try:
             report = run_conversion(dataset, params["root"], params["out"], split, dataset_options=dataset_options,
                                     options=options, command=command)
@@ -97,6 +98,9 @@ def _convert(ctx: click.Context, dataset: str, split: str, dataset_options: dict
     if report.warnings:  # converted, but worth a look: the keys are in the manifest
         click.echo(f"warnings: {warnings_summary(report.warnings)}; see dedge info {params['out']}",
                    err=True)
+    if report.excluded:
+        click.echo(f"excluded {len(report.excluded)} sample(s) named by --exclude lists; "
+                   f"see dedge info {params['out']}", err=True)
 
 
 class ConvertGroup(click.Group):
@@ -133,6 +137,8 @@ def dataset_command(converter: DatasetConverter) -> click.Command:
 
 def _plain(value: Any) -> Any:
     """Option values as the converters (and the run-options file) take them: paths as text."""
+    if isinstance(value, tuple):                  # a repeatable option (--exclude)
+        return [_plain(item) for item in value]
     return str(value) if isinstance(value, Path) else value
 
 
@@ -145,5 +151,6 @@ def convert() -> None:
 
     Samples converted but worth a look (no valid ground truth, a grey left view, a disparity
     beyond the frame width) are recorded as warnings in the manifest, counted at the end of the
-    run and listed by `dedge info OUT`.
+    run and listed by `dedge info OUT`. Samples that --exclude lists name are never converted: the
+    manifest records each with its list, and `dedge info OUT` counts them.
     """

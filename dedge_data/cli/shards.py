@@ -12,7 +12,7 @@ import click
 from converters.export import ExportError
 from converters.export import export_edges as export
 from dedge_data.cli.storage import SHARDS
-from dedge_data.shards.info import format_table, format_warnings, summarize
+from dedge_data.shards.info import format_excluded, format_table, format_warnings, summarize
 from dedge_data.shards.manifest import ManifestError
 from dedge_data.shards.merge import MergeError, missing_parts
 from dedge_data.shards.merge import merge as merge_parts
@@ -81,13 +81,14 @@ def verify(out: Path | str, values: bool, progress: bool) -> None:
 @click.argument("out", type=SHARDS)
 @click.option("--edges/--no-edges", default=True, show_default=True,
               help="Read the edge maps to report edge density (off: manifest and sizes only).")
-@click.option("--progress/--no-progress", default=False, show_default=True,
-              help="Show a progress bar.")
+@click.option("--progress/--no-progress", default=True, show_default=True,
+              help="Show a progress bar (on stderr: the table on stdout stays clean).")
 def info(out: Path | str, edges: bool, progress: bool) -> None:
     """Table of the datasets and splits in the shard folder OUT: samples, bytes, edge density.
 
     Then the sample warnings, if any (no valid ground truth, a grey left view, a disparity
-    beyond the frame width): how many per kind, and the first few keys of each.
+    beyond the frame width): how many per kind, and the first few keys of each; and the samples
+    exclusion lists left out at conversion, counted per list.
     """
     try:
         report = summarize(out, edges=edges, progress=progress)
@@ -96,6 +97,8 @@ def info(out: Path | str, edges: bool, progress: bool) -> None:
     click.echo(format_table(report))
     if report.warnings:
         click.echo(format_warnings(report))
+    if report.excluded:
+        click.echo(format_excluded(report))
 
 
 # --- export-edges -------------------------------------------------------------------------------

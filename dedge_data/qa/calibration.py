@@ -46,6 +46,7 @@ FLOORS: dict[str, float] = {
     "disparity mismatch": 0.05,  # relative photometric error gain
     "merged instances": 0.03,    # share of an instance's disparity points
     "missing object": 0.002,     # share of the frame
+    "ground outlier": 0.001,     # share of the frame
 }
 
 

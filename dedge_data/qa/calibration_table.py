@@ -1,11 +1,12 @@
 """Calibration of the QA signals on clean synthetic data, written by benchmarks/qa_calibrate.py.
 
 Do not edit by hand: rerun the script. dataset -> signal -> [centre, spread] (dedge_data/qa/calibration.py).
-Made by: benchmarks/qa_calibrate.py
+Made by: python -m benchmarks.qa_calibrate
 """
 
 TABLE: dict[str, dict[str, list[float]]] = {'cityscapes': {'density outlier': [0.136669, 0.347223],
                 'disparity mismatch': [0.0, 0.05],
+                'ground outlier': [0.0, 0.001],
                 'ignore excess': [0.0, 0.02],
                 'merged instances': [0.0, 0.03],
                 'misregistered': [0.003846, 0.152363],
@@ -25,6 +26,7 @@ TABLE: dict[str, dict[str, list[float]]] = {'cityscapes': {'density outlier': [0
  'kitti2012': {'disparity mismatch': [0.0, 0.05]},
  'kitti2015': {'density outlier': [0.147014, 0.397036],
                'disparity mismatch': [0.0, 0.05],
+               'ground outlier': [0.0, 0.001],
                'ignore excess': [0.0, 0.02],
                'merged instances': [0.0, 0.03],
                'misregistered': [0.003816, 0.033124],
@@ -63,6 +65,7 @@ TABLE: dict[str, dict[str, list[float]]] = {'cityscapes': {'density outlier': [0
              'rule mismatch': [0.0, 0.02]},
  'default': {'density outlier': [0.389795, 1.843162],
              'disparity mismatch': [0.0, 0.05],
+             'ground outlier': [0.0, 0.001],
              'ignore excess': [0.0, 0.02],
              'merged instances': [0.324538, 0.170891],
              'misregistered': [0.010448, 0.179015],

@@ -7,14 +7,15 @@ Two passes over the shard set:
    labelgen's edge-quality table;
 2. *render* (progress bar "rendering"): the first ``n`` samples in report order get a panel.
 
-The folder written is self-contained: ``index.html`` with inline CSS and no script, the tiles and
-charts as PNG files under ``img/`` referenced by relative paths, and ``figures.json`` with the
-figures of every scanned sample for scripts.  Nothing refers to the network.
+The folder written is self-contained: ``index.html`` with inline CSS and the inline script of the
+keep / exclude decisions (:mod:`dedge_data.qa.report_html`), the tiles and charts as PNG files
+under ``img/`` referenced by relative paths, and ``figures.json`` with the figures of every scanned
+sample for scripts.  Nothing refers to the network.  ``ReportOptions.review`` draws the decisions
+of an earlier review file (:mod:`dedge_data.qa.review`) into the new page.
 """
 
 from __future__ import annotations
 
-import difflib
 import html
 import json
 import os
@@ -30,21 +31,27 @@ from tqdm import tqdm
 from dedge_data import __version__, catalog
 from dedge_data.catalog import DENSE_DISPARITY_SOURCES
 from dedge_data.qa import colors
+from dedge_data.qa.near_keys import close_keys
 from dedge_data.qa.histograms import DisparityHistogram, density_bars, draw_histogram
-from dedge_data.qa.panel import DEFAULT_TILE_WIDTH, TILE_TITLES, Panel, render_panel
-from dedge_data.qa.calibration import FLAG_THRESHOLD, Table, builtin_table, load_table
+from dedge_data.qa.panel import DEFAULT_TILE_WIDTH, Panel, render_panel
+from dedge_data.qa.calibration import Table, builtin_table, load_table
 from dedge_data.qa.suspicion import (
     DEFAULT_TOLERANCE, FIGURE_FIELDS, SORT_KEYS, SampleFigures, edge_radius, label_spec,
     order_samples, sample_figures, score_suspicion,
 )
+from dedge_data.qa.report_html import (
+    EAGER_PANELS, Tiles, number, overview, page, pending_section, sample_section, samples_by_dataset,
+)
+from dedge_data.qa.review import FORMAT, VERSION, Decision, Review, manifest_sha256, read_review
 from dedge_data.qa.scoring import write_suspicion_json
 from dedge_data.shards import ShardSet
+from dedge_data.shards.exclusions import kept_keys, load_exclusions, manifest_keys
+from dedge_data.shards.storage import is_url
 from dedge_data.qa.quality_table import QualityRow, QualitySample, edge_quality_table
 from labelgen.values import DEFAULT_RADIUS
 
 DEFAULT_SAMPLES = 24
 DEFAULT_SCAN = 500            # samples scored per report; larger selections are subsampled (seeded)
-SUSPICIOUS = FLAG_THRESHOLD   # panels at or above this suspicion get a red frame
 PNG_COMPRESSION = 1           # zlib level: twice as fast as 3, files about 6 % larger
 INDEX_NAME = "index.html"
 FIGURES_NAME = "figures.json"
@@ -75,6 +82,8 @@ class ReportOptions:
     thin_edges: bool = False             # draw depth edges as one-pixel lines
     json_path: Path | None = None        # also write the ranking as ``dedge qa --json`` (scoring.py)
     calibration: Path | None = None      # a calibration table file (default: the built-in one)
+    review: Path | None = None           # an earlier review file whose decisions the page starts with
+    exclude: tuple[Path, ...] = ()       # exclusion lists whose samples are left out (shards/exclusions.py)
 
     def table(self) -> Table:
         if self.calibration is None:
@@ -83,6 +92,9 @@ class ReportOptions:
             return load_table(self.calibration)
         except ValueError as err:
             raise QAError(str(err)) from None
+
+    def earlier_review(self) -> Review | None:
+        return None if self.review is None else read_review(self.review)
 
     def check(self) -> None:
         if self.n < 1:
@@ -114,6 +126,17 @@ class ReportResult:
     scanned: list[SampleFigures]
     selected: int
     quality: list[QualityRow]
+    earlier: Review | None = None          # the review file of ``ReportOptions.review``
+    earlier_shown: int = 0                 # its decisions on samples this report shows
+    manifest_sha256: str = ""
+
+    def review_warning(self) -> str | None:
+        """A line when the earlier review was made on another manifest (decisions match by key)."""
+        made_on = self.earlier.manifest_sha256 if self.earlier else None
+        if made_on is None or made_on == self.manifest_sha256:
+            return None
+        return (f"the review file was made on another manifest (sha256 {made_on[:12]}..., this one "
+                f"{self.manifest_sha256[:12]}...); its decisions are matched by sample key")
 
 
 # --- selection ------------------------------------------------------------------------------
@@ -138,7 +161,7 @@ def check_key(shards: ShardSet, key: str) -> None:
     if key in shards:
         return
     keys = shards.keys()
-    near = difflib.get_close_matches(key, keys, n=KEY_SUGGESTIONS)
+    near = close_keys(key, keys, KEY_SUGGESTIONS)
     shown = near or keys[:KEY_SUGGESTIONS]
     what = "close matches" if near else f"e.g. (of {len(keys)})"
     raise QAError(f"{shards.manifest_path}: no sample {key!r}; {what}: {', '.join(shown) or 'none'}")
@@ -213,138 +236,14 @@ def prepare_folder(out: Path) -> Path:
     return out
 
 
-# --- HTML -----------------------------------------------------------------------------------
-
-CSS = """
-body { font: 14px/1.4 system-ui, sans-serif; margin: 16px; color: #1b1b1b; background: #fafafa; }
-h1 { font-size: 20px; margin: 0 0 4px; } h2 { font-size: 17px; margin: 24px 0 8px; }
-h3 { font-size: 14px; margin: 0 0 6px; font-family: ui-monospace, monospace; word-break: break-all; }
-nav a { margin-right: 12px; } .meta { color: #555; margin: 0 0 8px; }
-.legend span { display: inline-block; margin-right: 14px; }
-.swatch { display: inline-block; width: 12px; height: 12px; border: 1px solid #888; vertical-align: -2px;
-          margin-right: 4px; }
-.sample { background: #fff; border: 1px solid #ddd; border-left: 6px solid #ddd; padding: 8px; margin: 0 0 12px; }
-.sample.flag { border-left-color: #d22; }
-.figures { font-size: 13px; margin: 0 0 6px; } .figures b { font-weight: 600; }
-.figures span { margin-right: 14px; }
-.tiles { display: grid; grid-template-columns: repeat(3, minmax(0, 1fr)); gap: 6px; }
-figure { margin: 0; } figcaption { font-size: 12px; color: #444; }
-img { display: block; width: 100%; height: auto; image-rendering: pixelated; background: #222; }
-.charts { display: flex; flex-wrap: wrap; gap: 12px; } .charts img { width: 360px; }
-.overview { max-height: 220px; overflow: auto; display: inline-block; border: 1px solid #ddd; background: #fff; }
-table.overview-table { border-collapse: collapse; font-size: 13px; }
-table.overview-table td, table.overview-table th { padding: 1px 8px; text-align: left; }
-table.overview-table tr.flag td { color: #b00; }
-table.quality { border-collapse: collapse; font-size: 13px; }
-table.quality th, table.quality td { border: 1px solid #ccc; padding: 2px 8px; text-align: right; }
-table.quality td.text, table.quality th.text { text-align: left; }
-"""
-
-
-def _number(value: float | None, digits: int = 3) -> str:
-    return "–" if value is None else f"{value:.{digits}f}"
-
-
-def _percent(value: float | None) -> str:
-    return "–" if value is None else f"{100 * value:.1f} %"
-
-
-def _swatch(colour: colors.RGB, text: str) -> str:
-    return f'<span><i class="swatch" style="background: rgb{colour}"></i>{html.escape(text)}</span>'
-
-
-# What each figure of a sample means, shown as a tooltip where the figure appears (docs/qa.md).
-TERMS: dict[str, str] = {
-    "suspicion": f"largest calibrated signal score (0-1, same scale for every dataset); {FLAG_THRESHOLD:g} or more "
-                 "is flagged, and the reason names the signal",
-    "edge density": "edge pixels / labelled (not ignored) pixels",
-    "ignored": "pixels with edge value 255 / all pixels",
-    "valid disparity": "pixels with valid disparity / all pixels",
-    "disparity": "smallest and largest valid disparity",
-    "vs disparity jumps": "precision / recall of the depth edges against jumps of the dense disparity (2 px)",
-    "image support": "share of edge pixels within 2 px of a Canny edge (chance: the same share for all "
-                     "labelled pixels)",
-    "best fit": "shift of the whole edge map (up to 8 px) that best fits the image edges, and its relative gain",
-    "rule mismatch": "share of edge pixels that differ from the dedge-v1 edges of the stored label maps",
-    "photometric": "median |left - right warped by the stored disparity| (grey levels); the factor of the "
-                   "disparity that fits best (1: as stored, -1: views swapped) and its gain",
-    "objects": "merged: largest share of one instance on a second surface; missing: largest nearer surface "
-               "enclosed by one label region, share of the frame",
-    "source": "where the disparity and the edges come from",
-}
-
-
-def _term(name: str) -> str:
-    """A figure's name, with its explanation as a tooltip."""
-    return f'<b title="{html.escape(TERMS.get(name, name))}">{html.escape(name)}</b>'
-
-
-def _figure_line(sample: SampleFigures) -> str:
-    parts = [("suspicion", f"{sample.suspicion:.2f} ({sample.reason})"),
-             ("edge density", _number(sample.edge_density)),
-             ("ignored", _percent(sample.ignore_share)),
-             ("valid disparity", _percent(sample.valid_share)),
-             ("disparity", "–" if sample.disp_min is None
-              else f"{sample.disp_min:.2f} – {sample.disp_max:.2f} px")]
-    if sample.precision is not None:
-        parts.append(("vs disparity jumps", f"P {sample.precision:.3f} / R {sample.recall:.3f}"))
-    if sample.image_support is not None:
-        parts.append(("image support", f"{sample.image_support:.3f} (chance {sample.support_by_chance:.3f})"))
-        dy, dx = sample.best_offset
-        parts.append(("best fit", f"at ({dy:+d}, {dx:+d}) px, gain {sample.registration_gain:.3f}"))
-    if sample.rule_mismatch is not None:
-        parts.append(("rule mismatch", _number(sample.rule_mismatch)))
-    if sample.photometric_error is not None:
-        parts.append(("photometric", f"error {sample.photometric_error:.1f}, best x{sample.photometric_factor:g}, "
-                                     f"gain {sample.photometric_gain:.2f}"))
-    if sample.merged_share is not None:
-        parts.append(("objects", f"merged {sample.merged_share:.2f}, missing {sample.missing_object:.3f}"))
-    parts.append(("source", f"{sample.disparity_source} disparity, {sample.edge_source} edges"))
-    return "".join(f"<span>{_term(name)} {html.escape(value)}</span>" for name, value in parts)
-
-
-def _sample_section(rank: int, sample: SampleFigures, tiles: dict[str, tuple[str, tuple[int, int]]]) -> str:
-    flag = " flag" if sample.suspicion >= SUSPICIOUS else ""
-    figures = "".join(
-        f'<figure><img src="{html.escape(src)}" width="{w}" height="{h}" alt="{html.escape(TILE_TITLES[name])}">'
-        f'<figcaption title="{html.escape(TILE_TERMS.get(name, ""))}">{html.escape(TILE_TITLES[name])}</figcaption>'
-        "</figure>"
-        for name, (src, (h, w)) in tiles.items())
-    return (f'<section class="sample{flag}" id="s{rank:03d}"><h3>#{rank} {html.escape(sample.key)}</h3>'
-            f'<div class="meta">{html.escape(sample.dataset)} · {html.escape(sample.split)}</div>'
-            f'<div class="figures">{_figure_line(sample)}</div><div class="tiles">{figures}</div></section>')
-
-
-# What each tile shows, as the tooltip of its caption.
-TILE_TERMS: dict[str, str] = {
-    "left_edges": "the left image; every depth-edge pixel (edge value 1) painted green",
-    "right": "the right image, as stored",
-    "disparity": "turbo colours from 0 to the sample's largest valid disparity; black: invalid",
-    "semantic": "class colours (the dataset's palette, else a colour per id); white: where the instance id changes",
-    "classic": "Canny edges of the left image: texture edges that depth edges must not follow",
-    "edge": "the stored edge map: black 0, green 1 (edge), magenta 255 (ignore)",
-}
-
-
-def _overview(shown: Sequence[SampleFigures]) -> str:
-    """One line per shown sample, linking to its panel: the ranking at a glance."""
-    rows = "".join(
-        f'<tr class="{"flag" if sample.suspicion >= SUSPICIOUS else ""}"><td>{rank}</td>'
-        f'<td><a href="#s{rank:03d}">{html.escape(sample.key)}</a></td><td>{html.escape(sample.dataset)}</td>'
-        f"<td>{sample.suspicion:.2f}</td><td>{html.escape(sample.reason)}</td></tr>"
-        for rank, sample in enumerate(shown, 1))
-    head = (f"<tr><th>#</th><th>sample</th><th>dataset</th><th title=\"{html.escape(TERMS['suspicion'])}\">suspicion"
-            "</th><th title=\"the signal behind a flagged suspicion; 'nothing flagged' below the threshold\">"
-            "reason</th></tr>")
-    return f'<div class="overview"><table class="overview-table">{head}{rows}</table></div>'
-
+# --- the dataset section ----------------------------------------------------------------
 
 def _quality_table(rows: Sequence[QualityRow]) -> str:
     head = ("<tr><th class='text'>dataset</th><th class='text'>source</th><th>frames</th><th>precision</th>"
             "<th>recall</th><th>F</th><th class='text'>note</th></tr>")
     body = "".join(
         f"<tr><td class='text'>{html.escape(r.dataset)}</td><td class='text'>{html.escape(r.source)}</td>"
-        f"<td>{r.frames}</td><td>{_number(r.precision)}</td><td>{_number(r.recall)}</td><td>{_number(r.f1)}</td>"
+        f"<td>{r.frames}</td><td>{number(r.precision)}</td><td>{number(r.recall)}</td><td>{number(r.f1)}</td>"
         f"<td class='text'>{html.escape(r.note)}</td></tr>" for r in rows)
     return f'<table class="quality">{head}{body}</table>'
 
@@ -353,7 +252,7 @@ def _dataset_section(stats: dict[str, DatasetStats], charts: dict[str, list[tupl
                      quality: Sequence[QualityRow], tolerance: float) -> str:
     parts = ['<section id="datasets"><h2>Datasets</h2>']
     for name, dataset in stats.items():
-        median = _number(float(np.median(dataset.densities)) if dataset.densities else None)
+        median = number(float(np.median(dataset.densities)) if dataset.densities else None)
         parts.append(f"<h3>{html.escape(name)}</h3><p class='meta'>{dataset.samples} sample(s) scanned · "
                      f"disparity: {html.escape(', '.join(sorted(dataset.disparity_sources)))} · "
                      f"median edge density {median}</p><div class='charts'>")
@@ -365,22 +264,6 @@ def _dataset_section(stats: dict[str, DatasetStats], charts: dict[str, list[tupl
     return "".join(parts)
 
 
-def _page(title: str, summary: str, overview: str, samples: str, datasets: str, nav: str = "") -> str:
-    legend = "".join([_swatch(colors.EDGE_COLOUR, "depth edge"), _swatch(colors.IGNORE_COLOUR, "ignore (255)"),
-                      _swatch(colors.INVALID_DISPARITY_COLOUR, "invalid disparity"),
-                      _swatch(colors.INSTANCE_BOUNDARY_COLOUR, "instance boundary / Canny edge")])
-    legend += (f"</p><p class='legend'><span><b>suspicion</b>: {html.escape(TERMS['suspicion'])}.</span> "
-               "<span><b>reason</b>: the signal behind it (docs/qa.md); a red frame marks a flagged sample. "
-               "Hover over a figure or a caption for its meaning.</span>")
-    return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-            f'<meta name="generator" content="dedge qa {html.escape(__version__)}">'
-            f"<title>{html.escape(title)}</title><style>{CSS}</style></head><body>"
-            f"<h1>{html.escape(title)}</h1><p class='meta'>{summary}</p>"
-            f"<nav><a href='#samples'>samples</a>{nav}<a href='#datasets'>datasets</a></nav>"
-            f"<p class='legend'>{legend}</p>{overview}"
-            f"<section id='samples'><h2>Samples</h2>{samples}</section>{datasets}</body></html>\n")
-
-
 # --- the report -----------------------------------------------------------------------------
 
 def write_report(shard_path: str | os.PathLike, out: str | os.PathLike,
@@ -388,9 +271,14 @@ def write_report(shard_path: str | os.PathLike, out: str | os.PathLike,
     """Write the QA report of the shard set at ``shard_path`` into the folder ``out``."""
     options.check()
     table = options.table()
+    earlier = options.earlier_review()
+    decisions = {d.key: d for d in earlier.decisions} if earlier else {}
     out = Path(out)
     with ShardSet(shard_path) as shards:
         selected = select_keys(shards, options.dataset, options.split)
+        if options.exclude:
+            selected = kept_keys(selected, load_exclusions(list(options.exclude)),
+                                 manifest_keys(shards.manifest), shard_path)[0]
         prepare_folder(out)
         figures: list[SampleFigures] = []
         stats: dict[str, DatasetStats] = {}
@@ -399,57 +287,70 @@ def write_report(shard_path: str | os.PathLike, out: str | os.PathLike,
         quality = edge_quality_table(scan, radius=DEFAULT_RADIUS, tolerance=options.tolerance, progress=False)
         score_suspicion(figures, table)
         shown = order_samples(figures, options.sort, options.seed)[:options.n]
-        sections: dict[str, list[str]] = {}
-        rendering = tqdm(shown, desc="rendering", unit="panel", disable=not options.progress)
-        for rank, sample in enumerate(rendering, 1):
-            panel = sample_panel(shards, sample.key, options.tile_width, options.thin_edges)
-            tiles = {}
-            for name, tile in panel.tiles.items():
-                src = f"{IMAGE_DIR}/s{rank:03d}-{name}.png"
-                save_png(out / src, tile)
-                tiles[name] = (src, tile.shape[:2])
-            sections.setdefault(sample.dataset, []).append(_sample_section(rank, sample, tiles))
+        sections = _render_panels(shards, shown, out, options, decisions)
+        sha = manifest_sha256(shards)
     charts = _write_charts(out, stats)
-    filters = ", ".join(f"{name} {value}" for name, value in (("dataset", options.dataset),
-                                                                ("split", options.split)) if value)
-    summary = (f"{len(shown)} of {len(selected)} selected sample(s) shown"
-               f"{f' ({html.escape(filters)})' if filters else ''}, sorted by {html.escape(options.sort)}"
-               f"{f' (seed {options.seed})' if options.sort == 'random' else ''}; {len(figures)} scanned"
-               f"{f' (seeded subset, seed {options.seed})' if len(figures) < len(selected) else ''}. "
-               f"{'Edges drawn one pixel wide. ' if options.thin_edges else ''}dedge {html.escape(__version__)}")
     title = f"Depth-edge QA: {folder_name(shard_path)} ({', '.join(sorted(stats)) or 'no samples'})"
     datasets = _dataset_section(stats, charts, quality, options.tolerance)
-    samples, nav = _samples_by_dataset(sections, figures)
-    page = _page(title, summary, _overview(shown), samples, datasets, nav)
+    samples, nav = samples_by_dataset(sections, figures)
+    review = review_context(shard_path, out, sha, earlier)
+    text = page(title, _summary(options, shown, len(selected), len(figures)), overview(shown, decisions, EAGER_PANELS),
+                samples, datasets, nav, review)
     index = out / INDEX_NAME
-    index.write_text(page, encoding="utf-8")
+    index.write_text(text, encoding="utf-8")
     (out / FIGURES_NAME).write_text(json.dumps({"sort": options.sort, "shown": [f.key for f in shown],
                                                 "samples": [f.to_dict() for f in figures]}, indent=1),
                                     encoding="utf-8")
     if options.json_path is not None:
         write_suspicion_json(options.json_path, figures, shard_path)
-    return ReportResult(index=index, shown=shown, scanned=figures, selected=len(selected), quality=quality)
+    return ReportResult(index=index, shown=shown, scanned=figures, selected=len(selected), quality=quality,
+                        earlier=earlier, earlier_shown=sum(f.key in decisions for f in shown),
+                        manifest_sha256=sha)
+
+
+def _render_panels(shards: ShardSet, shown: Sequence[SampleFigures], out: Path, options: ReportOptions,
+                   decisions: dict[str, Decision]) -> dict[str, list[str]]:
+    """Write the tiles of each shown sample; returns the HTML of its panel, per dataset."""
+    sections: dict[str, list[str]] = {}
+    rendering = tqdm(shown, desc="rendering", unit="panel", disable=not options.progress)
+    for rank, sample in enumerate(rendering, 1):
+        panel = sample_panel(shards, sample.key, options.tile_width, options.thin_edges)
+        tiles: Tiles = {}
+        for name, tile in panel.tiles.items():
+            src = f"{IMAGE_DIR}/s{rank:03d}-{name}.png"
+            save_png(out / src, tile)
+            tiles[name] = (src, tile.shape[:2])
+        draw = sample_section if rank <= EAGER_PANELS else pending_section
+        section = draw(rank, sample, tiles, decisions.get(sample.key))
+        sections.setdefault(sample.dataset, []).append(section)
+    return sections
+
+
+def _summary(options: ReportOptions, shown: Sequence[SampleFigures], selected: int, scanned: int) -> str:
+    """The line under the title: what is shown of what, in which order (HTML)."""
+    filters = ", ".join(f"{name} {value}" for name, value in (("dataset", options.dataset),
+                                                                ("split", options.split)) if value)
+    earlier = f"Decisions of {options.review.name} set. " if options.review else ""
+    return (f"{len(shown)} of {selected} selected sample(s) shown"
+            f"{f' ({html.escape(filters)})' if filters else ''}, sorted by {html.escape(options.sort)}"
+            f"{f' (seed {options.seed})' if options.sort == 'random' else ''}; {scanned} scanned"
+            f"{f' (seeded subset, seed {options.seed})' if scanned < selected else ''}. "
+            f"{'Edges drawn one pixel wide. ' if options.thin_edges else ''}{html.escape(earlier)}"
+            f"dedge {html.escape(__version__)}")
+
+
+def review_context(shard_path: str | os.PathLike, out: Path, sha: str, earlier: Review | None) -> dict:
+    """What the page's review file names (report folder, shard folder, manifest sha256) and the
+    earlier decisions it starts with, those on samples not shown included (saved again with them)."""
+    shards = str(shard_path) if is_url(shard_path) else str(Path(shard_path).resolve())
+    return {"format": FORMAT, "version": VERSION, "report": str(out.resolve()), "shards": shards,
+            "manifest_sha256": sha, "written_by": f"dedge qa {__version__}",
+            "decisions": earlier.to_dict()["decisions"] if earlier else []}
 
 
 def folder_name(shard_path: str | os.PathLike) -> str:
     """The last part of a shard folder's path or URL (``/data/shards/`` and ``s3://b/shards`` give shards)."""
     return str(shard_path).rstrip("/").rsplit("/", 1)[-1] or str(shard_path)
-
-
-def _samples_by_dataset(sections: dict[str, list[str]], figures: Sequence[SampleFigures]) -> tuple[str, str]:
-    """(HTML of the panels, navigation links): one sub-section per dataset when the folder mixes
-    datasets, each saying how many of its scanned samples are flagged; the plain list otherwise."""
-    if len(sections) <= 1:
-        return "".join(part for parts in sections.values() for part in parts), ""
-    html_parts, links = [], []
-    for number, (dataset, parts) in enumerate(sections.items()):
-        mine = [f for f in figures if f.dataset == dataset]
-        flagged = sum(f.suspicion >= FLAG_THRESHOLD for f in mine)
-        anchor = f"dataset-{number:02d}"
-        links.append(f"<a href='#{anchor}'>{html.escape(dataset)}</a>")
-        html_parts.append(f"<h2 id='{anchor}' class='dataset'>{html.escape(dataset)}: {len(parts)} panel(s); "
-                          f"{flagged} of {len(mine)} scanned sample(s) flagged</h2>{''.join(parts)}")
-    return "".join(html_parts), "".join(links)
 
 
 def _write_charts(out: Path, stats: dict[str, DatasetStats]) -> dict[str, list[tuple[str, str]]]:

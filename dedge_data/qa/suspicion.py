@@ -16,6 +16,8 @@ Each signal is a raw measurement (docs/qa.md explains why each one means a bad l
   better the right view matches the left one at 0.5x, 2x or -1x the stored disparity.
 - ``merged instances`` / ``missing object``: object-level checks (:mod:`dedge_data.qa.objects`):
   a second surface inside one instance, or a nearer surface enclosed by one label region.
+- ``ground outlier``: a consistent blob nearer than the plane of a road / sidewalk label
+  (:mod:`dedge_data.qa.ground`): an object the labels painted over with ground.
 
 :mod:`dedge_data.qa.calibration` turns each raw value into a score on one scale for every dataset;
 a sample's suspicion is its largest score, and its *reason* names that signal when the suspicion
@@ -34,7 +36,8 @@ import numpy as np
 
 from dedge_data.catalog import DENSE_DISPARITY_SOURCES
 from dedge_data.qa.calibration import FLAG_THRESHOLD, Table, builtin_table, calibrate
-from dedge_data.qa.objects import object_figures
+from dedge_data.qa.ground import CITYSCAPES_SPACE, ground_figures
+from dedge_data.qa.objects import DENSE_SHARE, object_figures
 from dedge_data.qa.photometric import photometric_fit
 from dedge_data.schema import EDGE_EDGE, EDGE_IGNORE
 from labelgen import classic_edges, depth_edges, disparity_edges, edge_match, get_spec
@@ -59,8 +62,9 @@ MISSED_JUMPS = "missed jumps"
 DISPARITY_MISMATCH = "disparity mismatch"
 MERGED_INSTANCES = "merged instances"
 MISSING_OBJECT = "missing object"
+GROUND_OUTLIER = "ground outlier"
 SIGNALS = (NOISE, MISSED_JUMPS, MISREGISTERED, NO_IMAGE_SUPPORT, RULE_MISMATCH, DENSITY_OUTLIER, IGNORE_EXCESS,
-           DISPARITY_MISMATCH, MERGED_INSTANCES, MISSING_OBJECT)
+           DISPARITY_MISMATCH, MERGED_INSTANCES, MISSING_OBJECT, GROUND_OUTLIER)
 NO_EDGE_LABELS = "no edge labels"      # every pixel ignored (e.g. KITTI 2012, edge source "none")
 NOTHING_FLAGGED = "nothing flagged"
 
@@ -95,6 +99,7 @@ class SampleFigures:
     photometric_gain: float | None = None    # relative error reduction at that factor
     merged_share: float | None = None        # largest off-plane share of an instance region (objects.py)
     missing_object: float | None = None      # largest enclosed nearer blob, share of the frame x enclosure
+    ground_outlier: float | None = None      # largest blob nearer than its ground label's plane (ground.py)
     suspicion: float = 0.0
     reason: str = ""
     signals: dict[str, float] | None = None  # raw signal values (units in docs/qa.md)
@@ -213,15 +218,26 @@ def sample_figures(key: str, info: Mapping[str, Any], attrs: Mapping[str, Any],
             (figures.image_support, figures.support_by_chance, figures.best_offset,
              figures.registration_gain) = image_support(edge_pixels, labelled, arrays["left"], radius, tolerance)
         figures.rule_mismatch = _recomputed_mismatch(arrays, attrs, radius)
-        objects = object_figures(disp, valid, arrays.get("semantic"), arrays.get("instance"), _things(arrays, attrs))
-        if objects is not None:
-            figures.merged_share, figures.missing_object = objects.merged, objects.missing
+        _object_checks(figures, arrays, attrs, disp, valid)
     if "right" in arrays and valid.any():
         fit = photometric_fit(arrays["left"], arrays["right"], disp, valid)
         if fit is not None:
             figures.photometric_error, figures.photometric_factor = fit.error, fit.best_factor
             figures.photometric_gain = fit.gain
     return figures
+
+
+def _object_checks(figures: SampleFigures, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any],
+                   disp: np.ndarray, valid: np.ndarray) -> None:
+    """Merged / missing objects (every label map) and ground outliers (Cityscapes class ids only)."""
+    semantic = arrays.get("semantic")
+    objects = object_figures(disp, valid, semantic, arrays.get("instance"), _things(arrays, attrs))
+    if objects is not None:
+        figures.merged_share, figures.missing_object = objects.merged, objects.missing
+    if label_spec(attrs) in CITYSCAPES_SPACE and valid.any():
+        ground = ground_figures(disp, valid, semantic, sparse=bool(valid.mean() < DENSE_SHARE))
+        if ground is not None:
+            figures.ground_outlier = ground.outlier
 
 
 def _things(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, Any]) -> frozenset[int] | None:
@@ -266,6 +282,8 @@ def raw_signals(sample: SampleFigures, density_median: float | None,
         signals[MERGED_INSTANCES] = sample.merged_share
     if sample.missing_object is not None:
         signals[MISSING_OBJECT] = sample.missing_object
+    if sample.ground_outlier is not None:
+        signals[GROUND_OUTLIER] = sample.ground_outlier
     return signals
 
 

@@ -3,7 +3,8 @@
 Bytes are the stored (compressed) sizes of each sample's arrays; edge density is the share of
 edge pixels among labelled (not ignored, 255) pixels, the figure an edge loss's class balance
 depends on. Sample warnings (``schema.WARNING_KINDS``) are counted per kind, with the first
-few keys of each, so the frames worth a look can be found without reading the manifest.
+few keys of each, so the frames worth a look can be found without reading the manifest; the
+samples an exclusion list kept out at conversion (``dedge convert --exclude``) are counted per list.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dedge_data.schema import EDGE_EDGE, EDGE_IGNORE, WARNING_KINDS
-from dedge_data.shards.manifest import SampleWarning
+from dedge_data.shards.manifest import ExcludedSample, SampleWarning
 from dedge_data.shards.reader import ShardSet
 
 BYTES_PER_MIB = 1 << 20
@@ -57,6 +58,7 @@ class InfoReport:
     skipped: int
     edges_counted: bool
     warnings: list[SampleWarning] = field(default_factory=list)
+    excluded: list[ExcludedSample] = field(default_factory=list)
 
 
 def summarize(folder: str | os.PathLike, *, edges: bool = True, progress: bool = False
@@ -83,7 +85,8 @@ def summarize(folder: str | os.PathLike, *, edges: bool = True, progress: bool =
     return InfoReport(folder=shards.root, compression=manifest.compression,
                       format_version=manifest.format_version, tool_version=manifest.tool_version,
                       groups=list(groups.values()), skipped=len(manifest.skipped),
-                      edges_counted=edges, warnings=list(manifest.warnings))
+                      edges_counted=edges, warnings=list(manifest.warnings),
+                      excluded=list(manifest.excluded))
 
 
 def _percent(value: float | None) -> str:
@@ -153,3 +156,19 @@ def format_warnings(report: InfoReport) -> str:
         more = f" (and {len(keys) - WARNING_KEYS_SHOWN} more)" if len(keys) > WARNING_KEYS_SHOWN else ""
         lines.append(f"  {kind}: {', '.join(keys[:WARNING_KEYS_SHOWN])}{more}")
     return "\n".join(lines)
+
+
+def excluded_counts(excluded: Iterable[ExcludedSample]) -> dict[str, int]:
+    """Excluded samples per list, in the order the lists first appear."""
+    counts: dict[str, int] = {}
+    for sample in excluded:
+        counts[sample.list] = counts.get(sample.list, 0) + 1
+    return counts
+
+
+def format_excluded(report: InfoReport) -> str:
+    """``excluded at conversion: 3 sample(s) (unused.txt: 2, review.json: 1)``; '' if none."""
+    if not report.excluded:
+        return ""
+    lists = ", ".join(f"{name}: {count}" for name, count in excluded_counts(report.excluded).items())
+    return f"excluded at conversion: {len(report.excluded)} sample(s) ({lists})"

@@ -243,6 +243,21 @@ class SkippedSample:
 
 
 @dataclass(frozen=True)
+class ExcludedSample:
+    """A sample left out because an exclusion list named it (``dedge convert --exclude``), and
+    which list: kept in the manifest so nothing is dropped in silence."""
+
+    key: str
+    list: str                   # the list as given (its path on the command line)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ExcludedSample:
+        if not (isinstance(data["key"], str) and isinstance(data["list"], str)):
+            raise TypeError(f"excluded sample {data['key']!r}: key and list must be strings")
+        return cls(key=data["key"], list=data["list"])
+
+
+@dataclass(frozen=True)
 class SampleWarning:
     """A sample converted, but with something to look at (``schema.WARNING_KINDS``: no valid
     ground truth, a grey left view, a disparity beyond the frame width); never a refusal."""
@@ -337,14 +352,18 @@ class Manifest:
     format_version: int = FORMAT_VERSION
     tool_version: str = __version__
     warnings: list[SampleWarning] = field(default_factory=list)   # shard order, then sample order
+    excluded: list[ExcludedSample] = field(default_factory=list)  # enumeration order
 
     @classmethod
     def from_records(cls, records: Iterable[ShardRecord], *, command: dict[str, Any],
-                     compression: str, skipped: Iterable[SkippedSample] = ()) -> Manifest:
+                     compression: str, skipped: Iterable[SkippedSample] = (),
+                     excluded: Iterable[ExcludedSample] = ()) -> Manifest:
         """Build a manifest from finished shards, in the given (shard) order.
 
         Samples follow shard order, then their order inside the shard; skipped samples are the
         shards' own skipped lists in shard order, then ``skipped`` (those not tied to a shard).
+        ``excluded`` (never tied to a shard: they are left out before the shards are planned)
+        is recomputed from the lists by every run, as the loose skips are.
         """
         records = list(records)
         samples = [entry for record in records for entry in record.entries]
@@ -353,7 +372,8 @@ class Manifest:
         version = max((record.format_version for record in records), default=FORMAT_VERSION)
         manifest = cls(command=dict(command), compression=compression, shards=records,
                        samples=samples, skipped=all_skipped, format_version=version,
-                       warnings=[w for record in records for w in record.warnings])
+                       warnings=[w for record in records for w in record.warnings],
+                       excluded=list(excluded))
         manifest.check("<new manifest>")
         return manifest
 
@@ -364,7 +384,8 @@ class Manifest:
                 "shards": [record.summary() for record in self.shards],
                 "samples": [asdict(entry) for entry in self.samples],
                 "skipped": [asdict(s) for s in self.skipped],
-                "warnings": [asdict(w) for w in self.warnings]}
+                "warnings": [asdict(w) for w in self.warnings],
+                "excluded": [asdict(e) for e in self.excluded]}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], where: str | os.PathLike = "") -> Manifest:
@@ -377,10 +398,13 @@ class Manifest:
             skipped = [SkippedSample.from_dict(s) for s in data.get("skipped", [])]
             # manifests written before sample warnings existed have none
             warnings = [SampleWarning.from_dict(w) for w in data.get("warnings", [])]
+            # and those written before exclusion lists existed no exclusions
+            excluded = [ExcludedSample.from_dict(e) for e in data.get("excluded", [])]
             manifest = cls(command=dict(data.get("command", {})),
                            compression=str(data["compression"]), shards=shards,
                            samples=samples, skipped=skipped, format_version=version,
-                           tool_version=str(data.get("tool_version", "")), warnings=warnings)
+                           tool_version=str(data.get("tool_version", "")), warnings=warnings,
+                           excluded=excluded)
         except ManifestError:
             raise
         except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as err:
@@ -416,6 +440,10 @@ class Manifest:
                 raise ManifestError(where, f"sample {entry.key!r} names shard {entry.shard!r},"
                                            " which the manifest does not list")
             counts[entry.shard] += 1
+        for excluded in self.excluded:
+            if excluded.key in keys:
+                raise ManifestError(where, f"sample {excluded.key!r} is listed both as a sample "
+                                           f"and as excluded (by {excluded.list})")
         for warning in self.warnings:
             if warning.key not in keys:
                 raise ManifestError(where, f"warning of sample {warning.key!r}, which the "

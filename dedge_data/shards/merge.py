@@ -7,8 +7,9 @@ same checksums. Each part records its place in the run (``command["partition"]``
 and the run's identity, :func:`partition_record`), so a merge refuses a set with a part missing
 or given twice, and parts of another run (naming each option that differs). Every shard is
 hashed against its part's manifest, whether it is copied or hard-linked; the sidecars are
-rewritten beside them, and ``manifest.json`` is written last. Overlapping sample keys, clashing
-shard names and mixed compressions are refused. Whole conversions (of different datasets, say)
+rewritten beside them, and ``manifest.json`` is written last. Each part's excluded samples
+(``dedge convert --exclude``) are kept, each key once. Overlapping sample keys, a key one part
+holds and another excluded, clashing shard names and mixed compressions are refused. Whole conversions (of different datasets, say)
 merge into one folder too; the parts of a partitioned run merge only with each other.
 
 A killed merge is rerun into the same OUT: shards it placed that match their sha256 are kept,
@@ -33,7 +34,8 @@ from dedge_data import stops
 from dedge_data.files import TEMP_SUFFIX, atomic_write, fsync_directory
 from dedge_data.shards.lock import LOCK_NAME, FolderLock, FolderLockedError
 from dedge_data.shards.manifest import (
-    MANIFEST_NAME, Manifest, ManifestError, ShardRecord, copy_hashing, shard_file, sidecar_path,
+    MANIFEST_NAME, ExcludedSample, Manifest, ManifestError, ShardRecord, copy_hashing, shard_file,
+    sidecar_path,
 )
 from dedge_data.shards.reader import MISSING_SHARD, ShardReadError
 
@@ -216,6 +218,21 @@ def _check_parts(parts: list[_Part]) -> None:
             if key in key_owner:
                 raise MergeError(f"sample {key!r} is in both {key_owner[key]} and {part.folder}")
             key_owner[key] = part.folder
+    for part in parts:
+        for excluded in part.manifest.excluded:
+            if excluded.key in key_owner and key_owner[excluded.key] != part.folder:
+                raise MergeError(f"sample {excluded.key!r} is in {key_owner[excluded.key]}, but "
+                                 f"{part.folder} excluded it (by {excluded.list})")
+
+
+def merged_exclusions(parts: list[_Part]) -> list[ExcludedSample]:
+    """Every part's excluded samples, each key once: the parts of one run all record the
+    run's exclusions, whole conversions their own."""
+    seen: dict[str, ExcludedSample] = {}
+    for part in parts:
+        for excluded in part.manifest.excluded:
+            seen.setdefault(excluded.key, excluded)
+    return list(seen.values())
 
 
 def _leftovers(out: Path, names: set[str]) -> list[Path]:
@@ -333,7 +350,8 @@ def merge(out: str | os.PathLike, parts: list[str | os.PathLike], *, hardlink: b
             loose_skips = [s for part in loaded for s in part.manifest.skipped if s.shard is None]
             merged = Manifest.from_records([record for record, _ in placed], command=command,
                                            compression=loaded[0].manifest.compression,
-                                           skipped=loose_skips)
+                                           skipped=loose_skips,
+                                           excluded=merged_exclusions(loaded))
             merged.save(out / MANIFEST_NAME)
             return merged
     except FolderLockedError as err:

@@ -20,6 +20,8 @@ from torch.utils.data import Dataset
 
 from dedge_data.schema import FIELD_BY_NAME
 from dedge_data.shards import ShardSet
+from dedge_data.shards.exclusions import Exclusions, kept_keys, load_exclusions, manifest_keys
+from dedge_data.shards.manifest import Manifest
 from dedge_data.torch import views
 from dedge_data.torch.augment import AugmentPlan, StereoAugment, Window, random_crop_plan
 from dedge_data.torch.normalize import Normalization, resolve_normalization
@@ -82,6 +84,8 @@ class ShardDataset(Dataset):
         seed: items are reproducible per (seed, epoch, index); call ``set_epoch`` every epoch.
         storage_options: fsspec options for a URL (endpoint, credentials profile, ...).
         cache: a local folder keeping whole shards read from a URL (``ShardSet(cache=)``).
+        exclude: exclusion list(s) (a path, paths, or ``load_exclusions``' result): their
+            samples are left out; keys matching no sample of the folder give one UserWarning per list.
 
     Items are dicts: ``left``/``right`` float32 3 x H x W, ``disp`` float32 H x W (0 where
     invalid), ``valid`` bool H x W, ``edge`` uint8 H x W (0 none, 1 edge, 255 ignore), the other
@@ -95,7 +99,7 @@ class ShardDataset(Dataset):
                  fields: Sequence[str] = DEFAULT_FIELDS, normalize: Any = "imagenet",
                  as_tuple: bool = False, *, seed: int = 0,
                  storage_options: Mapping[str, Any] | None = None,
-                 cache: str | os.PathLike | None = None):
+                 cache: str | os.PathLike | None = None, exclude: Any = None):
         self.source = open_source(path_or_manifest, storage_options, cache)
         self.fields = tuple(fields)
         unknown = [name for name in self.fields if name not in FIELD_BY_NAME]
@@ -122,7 +126,33 @@ class ShardDataset(Dataset):
             raise ValueError(f"{path_or_manifest}: no samples with split={split!r}, "
                              f"datasets={names!r}; stored (split, dataset): {sorted(stored)}")
         self.keys: list[str] = list(keys)
+        self.excluded: list[str] = []          # keys an exclusion list left out, in order
         self._scratch = threading.local()
+        if exclude is not None:
+            self._exclude(load_exclusions(exclude), path_or_manifest)
+
+    def known_keys(self) -> set[str]:
+        """Every key the folder knows: its samples (any split) and those excluded at conversion."""
+        manifest = getattr(self.source, "manifest", None)
+        if isinstance(manifest, Manifest):
+            return manifest_keys(manifest)
+        return set(self.source.keys())
+
+    def _exclude(self, exclusions: Exclusions, where: Any, warn: bool = True) -> None:
+        """Leave out the listed samples; warn about listed keys the folder does not know."""
+        known = self.known_keys() if warn else None
+        self.keys, excluded = kept_keys(self.keys, exclusions, known, where)
+        self.excluded += excluded
+
+    def without(self, exclude: Any, warn: bool = True) -> ShardDataset:
+        """A copy of this dataset without the samples of ``exclude`` (as the ``exclude``
+        argument); ``warn=False``: the caller reports the keys matching nothing."""
+        copy = self.__class__.__new__(self.__class__)
+        copy.__setstate__(self.__getstate__())       # the same source, shared read-only
+        copy.keys, copy.excluded = list(self.keys), list(self.excluded)
+        copy._epoch = SharedEpoch(self.epoch)         # its own epoch, as a new dataset has
+        copy._exclude(load_exclusions(exclude), getattr(self.source, "root", "the shard set"), warn)
+        return copy
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()

@@ -8,13 +8,29 @@ with any sampler, ``DistributedEpochSampler`` included, and every process builds
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from torch.utils.data import Dataset
 
+from dedge_data.shards.exclusions import Exclusions, load_exclusions
 from dedge_data.torch.sampling import SharedEpoch, item_rng
+
+
+def _excluding(parts: Sequence[tuple[Dataset, float]], exclusions: Exclusions
+               ) -> list[tuple[Dataset, float]]:
+    """The parts less the excluded samples; listed keys that no part knows give one warning per
+    list. Only datasets that know their keys (``without``, ``known_keys``) can be filtered."""
+    for number, (part, _) in enumerate(parts):
+        if not (hasattr(part, "without") and hasattr(part, "known_keys")):
+            raise TypeError(f"MixtureDataset part {number}: exclude needs datasets with "
+                            f"without() and known_keys() (ShardDataset), got {type(part).__name__}")
+    known = set().union(*(part.known_keys() for part, _ in parts))
+    for line in exclusions.unmatched_warnings(known, "no sample of the mixture's parts"):
+        warnings.warn(line, UserWarning, stacklevel=3)
+    return [(part.without(exclusions, warn=False), weight) for part, weight in parts]
 
 
 def share_counts(length: int, weights: Sequence[float]) -> list[int]:
@@ -31,12 +47,17 @@ class MixtureDataset(Dataset):
     """Items of several datasets with sampling weights; ``length`` defaults to their total size.
 
     ``set_epoch`` draws a new table and is forwarded to the parts (for their augmentation).
+    ``exclude`` (exclusion lists, as ``ShardDataset(exclude=)`` takes them) leaves their samples
+    out of every part, each part then being a copy (``ShardDataset.without``); the counts of the
+    default ``length`` are those left.
     """
 
     def __init__(self, parts: Sequence[tuple[Dataset, float]], length: int | None = None,
-                 seed: int = 0):
+                 seed: int = 0, *, exclude: Any = None):
         if not parts:
             raise ValueError("MixtureDataset needs at least one (dataset, weight) pair")
+        if exclude is not None:
+            parts = _excluding(parts, load_exclusions(exclude))
         for number, (part, weight) in enumerate(parts):
             if not weight > 0:
                 raise ValueError(f"MixtureDataset part {number}: weight must be > 0, got {weight}")
