@@ -5,8 +5,9 @@ VENV ?= .venv
 TORCH_SPEC ?= torch==2.13.0
 TORCH_INDEX ?=
 DEMO_OUT ?= demo-out
-# One torch thread: the demo's tiny network gains little from more, threads that outnumber free
-# cores spin against each other, and one thread gives the README's figures on any machine.
+# One torch thread: the demo's tiny network gains little from more, and threads that outnumber free
+# cores spin against each other. One thread makes two runs on one machine agree exactly; other CPUs
+# may give others (torch picks its kernels by CPU): the README lists the figures measured so far.
 DEMO_THREADS ?= 1
 BIN := $(VENV)/bin
 
@@ -15,9 +16,12 @@ BIN := $(VENV)/bin
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 
+# Not -q: the first install (torch, then the extras; 1.8 GB in .venv) took about 5 minutes on a
+# 2-core machine, and pip's own lines and download bars show that it is working.
 $(VENV)/.installed: $(BIN)/python setup.cfg pyproject.toml
-	$(BIN)/python -m pip install -q "$(TORCH_SPEC)" $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
-	$(BIN)/python -m pip install -q -e ".[train,test,distributed,s3]"
+	@echo "make: installing $(TORCH_SPEC) and the project into $(VENV) (the first time takes minutes)"
+	$(BIN)/python -m pip install "$(TORCH_SPEC)" $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
+	$(BIN)/python -m pip install -e ".[train,test,distributed,s3]"
 	touch $@
 
 venv: $(VENV)/.installed

@@ -15,9 +15,13 @@ from typing import Any
 import click
 
 from converters.formats.errors import FormatError
-from dedge_data.params import FiniteFloatRange
-from dedge_data.shards.storage import ShardLocation
-from training.protocols import AUTO, COUNT_KEYS, NAMES as PROTOCOL_NAMES, PIXEL_METRICS, PROTOCOLS, score_files
+from dedge_data.params import FiniteFloatRange, exclude_option, warnings_as_lines
+from dedge_data.shards.location import ShardLocation
+from training.edge_report import edge_lines, write_bins_plot
+from training.edge_scores import EdgeScores, file_observer
+from training.eval_subsets import SUBSETS
+from training.protocols import (AUTO, COUNT_KEYS, NAMES as PROTOCOL_NAMES, PIXEL_METRICS, PROTOCOLS, RESOLUTIONS,
+                                score_files)
 
 EXISTING = click.Path(exists=True, path_type=Path)
 EXISTING_FILE = click.Path(exists=True, dir_okay=False, path_type=Path)
@@ -38,7 +42,7 @@ def _echo_json(data: Any) -> None:
 
 BLOCK_TITLES = {"pooled": "pooled over all pixels", "per_image_mean": "mean over images",
                 "batch_mean": "mean over batches of {batch_size} images (EPE pooled within each batch)"}
-UNITS = "px: " + ", ".join(PIXEL_METRICS[:3]) + ", A50..A99; others % of pixels"
+UNITS = "px: " + ", ".join(PIXEL_METRICS[:3]) + ", A50..A99, avg, avg-noc, avg-all; others % of pixels"
 
 
 def _fmt(value: Any, percent: bool) -> str:
@@ -57,16 +61,33 @@ def _metrics_table(title: str, by_region: dict[str, dict]) -> list[str]:
     return [title] + [f"  {region:<4} {_cells(values)}" for region, values in by_region.items()]
 
 
+def _cap(max_disp: Any) -> str:
+    if max_disp is None:
+        return ""
+    caps = max_disp if isinstance(max_disp, list) else [max_disp]
+    return ", ground truth < " + " or ".join("no cap" if c is None else f"{c:g} px" for c in caps) + " only"
+
+
 def _protocol_lines(summary: dict) -> list[str]:
-    """One protocol's figures: its name and cap, then each average block, then the headline."""
+    """One protocol's figures: its name and cap, the convention it scores in, then each average
+    block and the headline (of each RAFT-Stereo validator, when it used several)."""
     protocol = PROTOCOLS[summary["protocol"]] if summary.get("protocol") in PROTOCOLS else None
-    cap = "" if summary.get("max_disp") is None else f", ground truth < {summary['max_disp']:g} px only"
     lines = [f"protocol: {summary.get('protocol')}"
-             + (f" ({protocol.title}{cap}; docs/protocols.md)" if protocol else ""),
+             + (f" ({protocol.title}{_cap(summary.get('max_disp'))}; docs/protocols.md)" if protocol else ""),
              f"images: {summary['images']}"]
+    if "convention" in summary:
+        lines.append(f"convention: {summary['convention']}; resolution {', '.join(summary['resolutions'])}")
+    for name, part in summary.get("by_validator", {"": summary}).items():
+        lines += ([f"validator: {name}"] if name else []) + _block_lines(part, summary["images"])
+    return lines
+
+
+def _block_lines(summary: dict, images: int) -> list[str]:
+    """The average blocks of one summary, then its headline."""
+    lines = [f"validator: {summary['validator']}"] if "validator" in summary else []
     blocks = [name for name in BLOCK_TITLES if name in summary]
     for name in blocks:
-        if name == "per_image_mean" and summary["images"] == 1 and len(blocks) > 1:
+        if name == "per_image_mean" and images == 1 and len(blocks) > 1:
             continue   # one image: its mean is the pooled figure
         first_region = next(iter(summary[name].values()), {})
         title = BLOCK_TITLES[name].format(batch_size=first_region.get("batch_size"))
@@ -82,6 +103,16 @@ def _echo_metrics(summary: dict) -> None:
     if summary.get("density") is not None:
         filled = " (holes filled as the C++ devkit does)" if summary.get("interpolated") else ""
         click.echo(f"estimate density: {summary['density']:.2f}% of ground-truth pixels{filled}")
+    if summary.get("excluded") is not None:
+        click.echo(f"excluded: {summary['excluded']} sample(s) named by --exclude lists")
+    evaluated = summary.get("evaluated_set") or {}
+    if evaluated.get("subset"):
+        chosen = evaluated["subset"]
+        click.echo(f"subset: {chosen['name']}, {chosen['images']} of {chosen['of']} {chosen['pass']} frames "
+                   f"({chosen['rule']})")
+    for note in [(evaluated.get("subset") or {}).get("note"), *evaluated.get("notes", [])]:
+        if note:
+            click.echo(f"note: {note}")
     parts = list(summary["by_protocol"].values()) if "by_protocol" in summary else [summary]
     for n, part in enumerate(parts):
         if n:
@@ -164,12 +195,16 @@ def _count(value: Any) -> str:
 @click.option("--resume", type=EXISTING_FILE, help="Continue exactly from this checkpoint.")
 @click.option("--init-weights", type=EXISTING_FILE, help="Start from this checkpoint's weights only.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
+@exclude_option
 def train(config_path: Path, resume: Path | None, init_weights: Path | None, quiet: bool,
-          crop: tuple[int, int] | None, compile_model: bool | None, **overrides: Any) -> None:
+          crop: tuple[int, int] | None, compile_model: bool | None, exclude: tuple[Path, ...],
+          **overrides: Any) -> None:
     """Train Dedge-AGMNet (or a variant) as the config file says; flags override it.
 
-    Under torchrun (`torchrun --nproc_per_node N -m dedge_data.cli train ...`) each rank trains
-    on its part of the data.
+    --exclude lists are added to the config's `exclude` and leave their samples out of the
+    training and the validation sets; log.jsonl's first line records every list and what it
+    left out (docs/training.md). Under torchrun (`torchrun --nproc_per_node N -m dedge_data.cli
+    train ...`) each rank trains on its part of the data.
     """
     # imported here, not at the top: see the module docstring
     from training.config import TrainConfig
@@ -179,12 +214,15 @@ def train(config_path: Path, resume: Path | None, init_weights: Path | None, qui
     if resume is not None and init_weights is not None:
         raise click.UsageError("--resume and --init-weights exclude each other")
     try:
-        config = TrainConfig.from_file(config_path).override(crop=crop, compile=compile_model, **overrides)
+        config = TrainConfig.from_file(config_path)
+        config = config.override(crop=crop, compile=compile_model, **overrides,
+                                 exclude=[*config.exclude, *map(str, exclude)] if exclude else None)
     except ValueError as err:
         _fail(err)
     try:
-        summary = run_training(config, resume=resume, init_weights=init_weights, progress=not quiet)
-    except (ValueError, FileNotFoundError) as err:   # bad shards, checkpoint or device
+        with warnings_as_lines():   # list keys that match no sample
+            summary = run_training(config, resume=resume, init_weights=init_weights, progress=not quiet)
+    except (ValueError, FileNotFoundError) as err:   # bad shards, lists, checkpoint or device
         _fail(err)
     if env_dist_info().is_main:
         _echo_json(summary)
@@ -194,6 +232,17 @@ def train(config_path: Path, resume: Path | None, init_weights: Path | None, qui
 
 PROTOCOL_HELP = ("Evaluation protocol: " + ", ".join(PROTOCOL_NAMES)
                  + " (masks and averaging of each: docs/protocols.md).")
+DEFAULT_EDGE_RADIUS = 2.0
+EDGES_FROM_GT = "disparity"   # --edges disparity: edges from the ground-truth disparity
+
+
+def edge_options(command):
+    """--edge-radius and --plot of the edge scores (docs/edge-scores.md), shared by eval and metrics."""
+    command = click.option("--plot", type=click.Path(dir_okay=False, path_type=Path),
+                           help="Write the error by distance to the nearest depth edge as a PNG chart.")(command)
+    return click.option("--edge-radius", type=FiniteFloatRange(min=0), default=None,
+                        help=f"Edge band: valid pixels within this many px (Euclidean) of a depth-edge label pixel "
+                             f"(default {DEFAULT_EDGE_RADIUS:g}).")(command)
 
 
 @click.command("eval")
@@ -202,42 +251,65 @@ PROTOCOL_HELP = ("Evaluation protocol: " + ", ".join(PROTOCOL_NAMES)
 @click.option("--split", help="Only this split of the shard set (e.g. val).")
 @click.option("--dataset", "datasets", multiple=True, help="Only this dataset (repeatable).")
 @click.option("--protocol", type=click.Choice([AUTO, *PROTOCOL_NAMES]), default=AUTO, show_default=True,
-              help=PROTOCOL_HELP + " auto: each sample's dataset's own (KITTI: kitti, SceneFlow: sceneflow-psmnet, ...).")
+              help=PROTOCOL_HELP + " auto: each sample's dataset's own (KITTI 2015: kitti, KITTI 2012: kitti2012, SceneFlow: sceneflow-psmnet, ...).")
 @click.option("--max-disp", type=POSITIVE_FLOAT, help=MAX_DISP_HELP)
 @click.option("--max-samples", type=POSITIVE_INT, help="Score only the first N samples.")
+@click.option("--subset", type=click.Choice(SUBSETS), default=None,
+              help="Score a named set only: raft-things-400 is RAFT-Stereo's 400 FlyingThings3D TEST finalpass "
+                   "frames, chosen by its seeded rule from the converted keys (docs/protocols.md).")
 @click.option("--workers", type=click.IntRange(min=0), default=0, show_default=True,
               help="DataLoader worker processes reading the shards.")
 @click.option("--device", default="auto", type=click.Choice(["auto", "cpu", "cuda"]), help="Where to run.")
 @click.option("--per-image", is_flag=True, help="With --json, also list every image's metrics.")
 @click.option("--json", "as_json", is_flag=True, help="Print JSON.")
+@exclude_option
+@edge_options
 def evaluate(checkpoint: Path, shards: Path, split: str | None, datasets: tuple[str, ...],
              protocol: str, max_disp: float | None, max_samples: int | None, workers: int, device: str,
-             per_image: bool, as_json: bool) -> None:
+             per_image: bool, as_json: bool, exclude: tuple[Path, ...], subset: str | None,
+             edge_radius: float | None, plot: Path | None) -> None:
     """Score CHECKPOINT on SHARDS with an evaluation protocol (default: each dataset's own).
 
-    kitti is the KITTI devkit's EPE, D1 and >2..>5 px over Noc and All; the other presets are the
-    Middlebury, ETH3D, PSMNet, OpenStereo and RAFT-Stereo rules (docs/protocols.md).
+    kitti is the KITTI 2015 devkit's EPE, D1 and >2..>5 px over Noc and All, kitti2012 the 2012
+    devkit's per-image Out-Noc / Out-All; the other presets are the Middlebury (full-size pixels),
+    ETH3D, PSMNet, OpenStereo and RAFT-Stereo rules (docs/protocols.md). The same
+    figures in the depth-edge band and away from it, the error by distance to the nearest depth
+    edge and iBims-1's depth boundary errors follow, from the shards' edge labels (datasets without
+    labels: from their ground-truth disparity; docs/edge-scores.md).
     """
     # imported here, not at the top: see the module docstring
     from training.evaluate import evaluate as run_evaluation
 
     try:
-        summary = run_evaluation(checkpoint, shards, split=split, datasets=list(datasets) or None,
-                                 device=device, max_disp=max_disp, max_samples=max_samples,
-                                 progress=not as_json, protocol=protocol, workers=workers)
+        with warnings_as_lines():   # list keys that match no sample
+            summary = run_evaluation(checkpoint, shards, split=split, datasets=list(datasets) or None,
+                                     device=device, max_disp=max_disp, max_samples=max_samples,
+                                     progress=not as_json, protocol=protocol, workers=workers,
+                                     exclude=list(exclude) or None, subset=subset,
+                                     edge_radius=DEFAULT_EDGE_RADIUS if edge_radius is None else edge_radius)
     except (ValueError, KeyError, FileNotFoundError) as err:
         _fail(err)
-    _report(summary, per_image, as_json)
+    _report(summary, per_image, as_json, plot)
 
 
-def _report(summary: dict, per_image: bool, as_json: bool) -> None:
-    """Print an evaluation summary as JSON or as the metrics table (per-image rows only if asked)."""
+def _report(summary: dict, per_image: bool, as_json: bool, plot: Path | None = None) -> None:
+    """Print an evaluation summary as JSON or as the metrics table (per-image rows only if asked),
+    then its edge scores; ``plot``: the chart of the error by distance to the nearest depth edge."""
+    edges = summary.get("edges")
     if not per_image:
         summary.pop("per_image", None)
+        if edges is not None:
+            edges.pop("per_image", None)
+    if plot is not None and edges is not None:
+        write_bins_plot(plot, edges)
     if as_json:
         _echo_json(summary)
-    else:
-        _echo_metrics(summary)
+        return
+    _echo_metrics(summary)
+    for line in edge_lines(edges) if edges is not None else []:
+        click.echo(line)
+    if plot is not None and edges is not None:
+        click.echo(f"distance chart: {plot}")
 
 
 # --------------------------------------------------------------------------- metrics
@@ -251,24 +323,53 @@ def _report(summary: dict, per_image: bool, as_json: bool) -> None:
               help=PROTOCOL_HELP)
 @click.option("--max-disp", type=POSITIVE_FLOAT, help=MAX_DISP_HELP)
 @click.option("--interpolate", is_flag=True,
-              help="Fill holes in the estimate as the KITTI C++ devkit does (default: as the protocol treats holes; kitti: errors, as in disp_error.m).")
+              help="Fill holes in the estimate as the KITTI C++ devkit does (default: as the protocol treats holes; kitti: errors, as in disp_error.m; kitti2012 always fills them, as its devkit).")
+@click.option("--resolution", type=click.Choice(RESOLUTIONS), default=None,
+              help="MiddEval3 size of GT and EST: F, H or Q (default: a trainingF/H/Q folder in GT's path, else F). "
+                   "middlebury scores H and Q in full-size pixels, as the SDK; raft-stereo at this size.")
+@click.option("--calib", type=EXISTING,
+              help="Middlebury calib.txt (file, or folder of NAME.txt): ndisp clips and isint=1 rounds the estimates, as the SDK.")
 @click.option("--per-image", is_flag=True, help="With --json, also list every image's metrics.")
 @click.option("--json", "as_json", is_flag=True, help="Print JSON.")
+@click.option("--edges", "edges", metavar="EDGES|disparity",
+              help="Also score near depth edges: EDGES is a 0/1/255 label PNG (folder: NAME.png per ground truth, "
+                   "as dedge export-edges writes), or 'disparity' for edges from the ground-truth disparity.")
+@edge_options
 def metrics(gt: Path, est: Path, noc: Path | None, obj_map: Path | None, protocol: str,
-            max_disp: float | None, interpolate: bool, per_image: bool, as_json: bool) -> None:
+            max_disp: float | None, interpolate: bool, resolution: str | None, calib: Path | None,
+            per_image: bool, as_json: bool, edges: str | None, edge_radius: float | None,
+            plot: Path | None) -> None:
     """Score any method's disparity EST against GT (KITTI uint16 PNG or PFM; files or folders paired by name).
 
     GT may be a Middlebury or ETH3D disp0GT.pfm (+inf: no ground truth) with --noc its
     mask0nocc.png (only 255 is non-occluded); --protocol picks the rule (docs/protocols.md).
+    --edges adds the figures near depth edges and away from them, the error by distance to the
+    nearest depth edge and iBims-1's depth boundary errors (docs/edge-scores.md).
     """
+    edge_scores = _edge_scores(edges, edge_radius, plot)
     try:
+        observer = None if edge_scores is None else file_observer(
+            edge_scores, None if edges == EDGES_FROM_GT else Path(edges), gt)
         summary = score_files(gt, est, noc=noc, obj_map=obj_map, max_disp=max_disp,
                               interpolate=interpolate, progress=not as_json and gt.is_dir(),
-                              protocol=protocol)
+                              protocol=protocol, resolution=resolution, calib=calib, on_image=observer)
     except (FormatError, ValueError) as err:
         _fail(err)
+    if edge_scores is not None:
+        summary["edges"] = {**edge_scores.summary(), "per_image": edge_scores.per_image()}
     _warn_unmatched(summary["unmatched_estimates"], gt, est)
-    _report(summary, per_image, as_json)
+    _report(summary, per_image, as_json, plot)
+
+
+def _edge_scores(edges: str | None, radius: float | None, plot: Path | None) -> EdgeScores | None:
+    """The collector of `dedge metrics --edges`; usage errors for edge options without --edges."""
+    if edges is None:
+        if radius is not None or plot is not None:
+            raise click.UsageError("--edge-radius and --plot need --edges (a label folder or 'disparity')")
+        return None
+    if edges != EDGES_FROM_GT and not Path(edges).exists():
+        raise click.BadParameter(f"{edges}: no such file or folder (or give 'disparity')", param_hint="--edges")
+    return EdgeScores(DEFAULT_EDGE_RADIUS if radius is None else radius)
 
 
 def _warn_unmatched(names: list[str], gt: Path, est: Path) -> None:

@@ -15,7 +15,8 @@ BSDS counts when asked (the trainer's validation does, for its edge ODS-F).
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+import warnings
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, Callable
 
@@ -32,6 +33,9 @@ from training.batches import batch_to_device, default_collate_fn
 from training.checkpoint import model_from_checkpoint
 from training.distributed import resolve_device
 from labelgen.bsds import DEFAULT_MAX_DIST, DEFAULT_THRESHOLDS, BoundaryCounts, boundary_counts, boundary_scores
+from training.eval_subsets import select_samples
+from training.edge_scores import EdgeScores, shard_label
+from training.gt_range import GroundTruthRange
 from training.protocols import ProtocolScores
 
 BASE_FIELDS = ("left", "right", "disp", "valid")
@@ -71,14 +75,20 @@ def accumulate_dataset(model: nn.Module, dataset: Dataset, device: str | torch.d
                        max_disp: float | None = None, collate_fn: Callable | None = None,
                        progress: bool = True, edge_counts: list[BoundaryCounts] | None = None,
                        protocol: str = PROTOCOL_KITTI, workers: int = 0,
-                       positions: Sequence[int] | None = None) -> ProtocolScores:
+                       positions: Sequence[int] | None = None,
+                       contexts: Mapping[str, dict] | None = None,
+                       edge_scores: EdgeScores | None = None,
+                       gt_range: GroundTruthRange | None = None) -> ProtocolScores:
     """Run ``model`` over every item of ``dataset`` and score each image with ``protocol``.
 
     ``max_disp`` overrides the protocol's ground-truth cap (None: the protocol's own, none for
     kitti). ``positions[i]``: where item ``i`` stands in the whole evaluation order (a DDP rank's
-    share keeps the order of the full set). With a list as ``edge_counts``, a model with an edge
+    share keeps the order of the full set); ``contexts[key]``: what the protocol may use of that sample
+    beyond its arrays (training.eval_subsets.select_samples). With a list as ``edge_counts``, a model with an edge
     head and items with an ``edge`` label, each image's BSDS counts (:data:`VAL_EDGE_PROTOCOL`) of
-    the edge head are appended to it.
+    the edge head are appended to it. ``edge_scores`` collects each image's edge / flat regions,
+    distance bins and boundary errors (training.edge_scores) from its ``edge`` label. ``gt_range``
+    counts the scored ground truth beyond the model's range (training.gt_range).
     """
     score_edges = edge_counts is not None and has_edge_head(model)
     device = resolve_device(device)
@@ -97,14 +107,16 @@ def accumulate_dataset(model: nn.Module, dataset: Dataset, device: str | torch.d
                 metas = batch.get("meta") or [{}] * est.shape[0]
                 for i, pad in enumerate(_pads(batch, est.shape[0])):
                     fields = {name: _crop(batch[name][i], pad).cpu().numpy()
-                              for name in ("disp", "valid", *SCORING_FIELDS) if name in batch}
-                    noc = fields.get("noc_valid")
+                              for name in ("disp", "valid", *SCORING_FIELDS, EDGE_FIELD) if name in batch}
                     meta = metas[i] if isinstance(metas[i], dict) else {}
-                    scores.add(_crop(est[i], pad).float().cpu().numpy(), fields["disp"],
-                               fields["valid"].astype(bool), noc=None if noc is None else noc.astype(bool),
-                               obj_map=fields.get("obj_map"), name=meta.get("key"),
-                               dataset=meta.get("dataset"),
-                               position=seen if positions is None else positions[seen])
+                    _score_image(scores, edge_scores, _crop(est[i], pad).float().cpu().numpy(), fields,
+                                 name=meta.get("key"), dataset=meta.get("dataset"),
+                                 context=(contexts or {}).get(meta.get("key")),
+                                 position=seen if positions is None else positions[seen])
+                    if gt_range is not None:
+                        dataset_name = meta.get("dataset")
+                        gt_range.add(fields["disp"], fields["valid"],
+                                     scores.resolved_max_disp(scores.protocol_for(dataset_name), dataset_name))
                     seen += 1
                 if score_edges and EDGE_FIELD in batch:
                     probs = edge_probabilities(model, batch["left"])
@@ -117,11 +129,28 @@ def accumulate_dataset(model: nn.Module, dataset: Dataset, device: str | torch.d
     return scores
 
 
-def summarize(scores: ProtocolScores, keep_per_image: bool = True) -> dict[str, Any]:
-    """The scores' summary, plus ``per_image`` when asked."""
+def _score_image(scores: ProtocolScores, edge_scores: EdgeScores | None, est: np.ndarray,
+                 fields: dict[str, np.ndarray], **image: Any) -> None:
+    """One image into ``scores`` (and its regions into ``edge_scores``, when given)."""
+    noc = fields.get("noc_valid")
+    image = {"noc": None if noc is None else noc.astype(bool), "obj_map": fields.get("obj_map"), **image}
+    valid = fields["valid"].astype(bool)
+    scores.add(est, fields["disp"], valid, **image)
+    if edge_scores is not None:
+        label = shard_label(fields.get(EDGE_FIELD), image.get("dataset"))
+        edge_scores.add(scores, est, fields["disp"], valid, label, **image)
+
+
+def summarize(scores: ProtocolScores, keep_per_image: bool = True,
+              edge_scores: EdgeScores | None = None) -> dict[str, Any]:
+    """The scores' summary, plus ``per_image`` when asked, plus ``edges`` (the edge scores)."""
     summary = scores.summary()
     if keep_per_image:
         summary["per_image"] = scores.per_image()
+    if edge_scores is not None:
+        summary["edges"] = edge_scores.summary()
+        if keep_per_image:
+            summary["edges"]["per_image"] = edge_scores.per_image()
     return summary
 
 
@@ -129,19 +158,24 @@ def evaluate_dataset(model: nn.Module, dataset: Dataset, device: str | torch.dev
                      max_disp: float | None = None, collate_fn: Callable | None = None,
                      max_samples: int | None = None, progress: bool = True,
                      keep_per_image: bool = True, protocol: str = PROTOCOL_KITTI,
-                     workers: int = 0) -> dict[str, Any]:
+                     workers: int = 0, contexts: Mapping[str, dict] | None = None,
+                     edge_radius: float | None = None,
+                     gt_range: GroundTruthRange | None = None) -> dict[str, Any]:
     """Run ``model`` over ``dataset`` (items as dedge_data.torch.ShardDataset gives them).
 
     ``max_disp``: when given, ground truth at or above it is left out (the summary's ``max_disp``
     says so). Returns ProtocolScores.summary (for kitti ``{"protocol", "max_disp", "images",
     "pooled", "per_image_mean", "headline"}``) plus ``"per_image"`` (each image's metrics and key)
-    when ``keep_per_image``.
+    when ``keep_per_image``; with ``edge_radius``, ``"edges"``: the same figures in the edge band of
+    that radius and away from it, the distance bins and the boundary errors (training.edge_scores).
     """
     if max_samples is not None:
         dataset = Subset(dataset, range(min(max_samples, len(dataset))))
+    edge_scores = None if edge_radius is None else EdgeScores(edge_radius)
     scores = accumulate_dataset(model, dataset, device, max_disp, collate_fn, progress,
-                                protocol=protocol, workers=workers)
-    return summarize(scores, keep_per_image)
+                                protocol=protocol, workers=workers, contexts=contexts, edge_scores=edge_scores,
+                                gt_range=gt_range)
+    return summarize(scores, keep_per_image, edge_scores)
 
 
 def scoring_fields(shard_path: str | Path, split: str | None = None,
@@ -158,10 +192,11 @@ def scoring_fields(shard_path: str | Path, split: str | None = None,
 
 
 def scoring_dataset(shard_path: str | Path, split: str | None = None,
-                    datasets: list[str] | None = None) -> ShardDataset:
-    """Full frames (no crop, no augmentation) with the fields :func:`scoring_fields` picks."""
+                    datasets: list[str] | None = None, exclude: Any = None) -> ShardDataset:
+    """Full frames (no crop, no augmentation) with the fields :func:`scoring_fields` picks;
+    ``exclude``: exclusion lists whose samples are left out (``ShardDataset(exclude=)``)."""
     return ShardDataset(shard_path, split=split, datasets=datasets, crop=None, augment=None,
-                        fields=scoring_fields(shard_path, split, datasets))
+                        fields=scoring_fields(shard_path, split, datasets), exclude=exclude)
 
 
 def require_ground_truth(shard_path: str | Path, keys: Sequence[str], split: str | None,
@@ -193,19 +228,41 @@ def evaluate(checkpoint_or_model: str | Path | nn.Module, shard_path: str | Path
              split: str | None = None, datasets: list[str] | None = None,
              device: str | torch.device = "auto", max_disp: float | None = None,
              max_samples: int | None = None, progress: bool = True,
-             protocol: str = PROTOCOL_KITTI, workers: int = 0) -> dict[str, Any]:
-    """Metrics of a checkpoint (or a model) on a shard set; the dict of :func:`evaluate_dataset`.
+             protocol: str = PROTOCOL_KITTI, workers: int = 0, exclude: Any = None,
+             subset: str | None = None, edge_radius: float | None = None) -> dict[str, Any]:
+    """Metrics of a checkpoint (or a model) on a shard set; the dict of :func:`evaluate_dataset`,
+    with ``excluded`` (how many samples the ``exclude`` lists left out) when lists are given.
+
+    ``subset`` names a set such as ``raft-things-400`` (training.eval_subsets); ``evaluated_set``
+    records it and says where the scored set differs from the protocol source's.
 
     Raises ValueError when no selected sample has ground truth (a test split), before running
-    the network: a table of dashes would look like a result.
+    the network: a table of dashes would look like a result. Warns (UserWarning) when more than
+    0.1 % of the ground truth scored lies beyond the model's max disparity (training.gt_range).
     """
     device = resolve_device(device)
     model = _model_on(checkpoint_or_model, device)
-    dataset = scoring_dataset(shard_path, split, datasets)
-    require_ground_truth(shard_path, dataset.keys[:max_samples], split, datasets)
-    return evaluate_dataset(model, dataset, device=device, max_disp=max_disp,
-                            max_samples=max_samples, progress=progress, protocol=protocol,
-                            workers=workers)
+    gt_range = GroundTruthRange(model.max_disp) if hasattr(model, "max_disp") else None
+    dataset = scoring_dataset(shard_path, split, datasets, exclude)
+    keys, contexts, evaluated_set = select_samples(shard_path, dataset.keys, protocol, subset)
+    index = {key: i for i, key in enumerate(dataset.keys)}
+    selected = dataset if keys == list(dataset.keys) else Subset(dataset, [index[key] for key in keys])
+    require_ground_truth(shard_path, keys[:max_samples], split, datasets)
+    summary = evaluate_dataset(model, selected, device=device, max_disp=max_disp,
+                               max_samples=max_samples, progress=progress, protocol=protocol,
+                               workers=workers, contexts=contexts, edge_radius=edge_radius, gt_range=gt_range)
+    _warn_beyond_range(gt_range, shard_path)
+    if evaluated_set is not None:
+        summary["evaluated_set"] = evaluated_set
+    if exclude is not None:
+        summary["excluded"] = len(dataset.excluded)
+    return summary
+
+
+def _warn_beyond_range(gt_range: GroundTruthRange | None, shard_path: str | Path) -> None:
+    line = gt_range.warning(str(shard_path)) if gt_range is not None else None
+    if line is not None:
+        warnings.warn(line, UserWarning, stacklevel=3)
 
 
 def edge_summary(edge_counts: list[BoundaryCounts]) -> dict[str, Any]:

@@ -14,7 +14,9 @@ DEFAULT_OUT = "demo-out"
 
 @click.command()
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path), default=DEFAULT_OUT)
-@click.option("--quick", is_flag=True, help="Smaller trees and a shorter training (about a minute).")
+@click.option("--quick", is_flag=True,
+              help="Smaller trees and a shorter training: about 30 s on 2 idle cores, 1 to 7 minutes on "
+                   "busy ones (the default run: 2.5 to 14 minutes; docs/demo.md).")
 @click.option("--seed", type=SEED, default=0, show_default=True, help="Seed of the data and the training.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True,
               help="Where to train (auto: CUDA when present).")
@@ -58,11 +60,14 @@ def format_summary(summary: DemoSummary) -> str:
                          f"{row['recall']:>7.3f} {row['f1']:>6.3f}")
     lines += ["", f"training: {summary.train.get('global_step')} steps, loss {_num(summary.train.get('first_loss'))}"
               f" -> {_num(summary.train.get('last_loss'))}",
-              f"  {'eval set':<20} {'EPE before':>10} {'EPE after':>10} {'D1 before':>10} {'D1 after':>10}"]
+              f"  {'eval set':<20} {'EPE before':>10} {'EPE after':>10} {'D1 before':>10} {'D1 after':>10}"
+              f" {'edge before':>11} {'edge after':>10}"]
     for name, before in summary.before.items():
         after = summary.after[name]
         lines.append(f"  {name:<20} {_num(before.get('EPE')):>10} {_num(after.get('EPE')):>10} "
-                     f"{_pct(before.get('D1-all')):>10} {_pct(after.get('D1-all')):>10}")
+                     f"{_pct(before.get('D1-all')):>10} {_pct(after.get('D1-all')):>10}"
+                     f" {_num(before.get('EPE-edge')):>11} {_num(after.get('EPE-edge')):>10}")
+    lines.append("  (edge: EPE within 2 px of a depth edge, docs/edge-scores.md)")
     lines += ["", "written:"] + [f"  {what:<11} {path}" for what, path in summary.files.items()]
     return "\n".join(lines)
 

@@ -4,8 +4,6 @@ the ModuleNotFoundError (issue 25). The one mechanism is the group's (dedge_data
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
 from dedge_data.cli import COMMANDS

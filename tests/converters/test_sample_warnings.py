@@ -83,7 +83,7 @@ def test_kitti_warnings_are_recorded_printed_and_shown_by_info(tmp_path):
     sidecar = json.loads((out / "kitti2015-training-00000.h5.json").read_text())
     assert [SampleWarning(**w) for w in sidecar["warnings"]] == KITTI_WARNINGS
 
-    info = cli("info", out, "--no-edges")
+    info = cli("info", out, "--no-edges", "--no-progress")
     assert info.exit_code == 0, info.output
     assert info.output.splitlines()[-4:] == [
         f"warnings: {KITTI_SUMMARY}",
@@ -161,7 +161,7 @@ def test_sceneflow_counts_samples_once_and_info_lists_the_first_three_keys(tmp_p
         SampleWarning(keys[0], "grey-left-view", "left: R == G == B at every pixel (a grey image)"),
         SampleWarning(keys[0], "disparity-beyond-width", f"disp: 2 value(s) >= the frame width {WIDTH} px (max 256)"),
     ]
-    info = cli("info", out, "--no-edges")
+    info = cli("info", out, "--no-edges", "--no-progress")
     assert info.output.splitlines()[-3:] == [
         f"warnings: {summary}",
         f"  grey-left-view: {', '.join(keys[:3])} (and 1 more)",
@@ -178,6 +178,6 @@ def test_a_manifest_and_sidecar_written_before_warnings_existed_still_load(tmp_p
         del data["warnings"]
         (out / name).write_text(json.dumps(data))
     assert Manifest.load(out).warnings == []
-    info = cli("info", out, "--no-edges")
+    info = cli("info", out, "--no-edges", "--no-progress")
     assert info.exit_code == 0 and "warnings" not in info.output, info.output
     assert cli("verify", out).exit_code == 0

@@ -72,7 +72,7 @@ def byte_regions(shard: Path) -> tuple[list[int], list[int]]:
 
 
 COMMANDS = {
-    "info": lambda out, work: ["info", str(out)],
+    "info": lambda out, work: ["info", str(out), "--no-progress"],
     "export-edges": lambda out, work: ["export-edges", str(out), str(work / "edges"), "--no-progress"],
     "qa": lambda out, work: ["qa", str(out), "--report", str(work / "report"), "--no-progress",
                              "--n", "2"],

@@ -174,7 +174,7 @@ def test_info_counts_samples_bytes_and_edge_density(folder):
 
 
 def test_info_command(folder):
-    result = CliRunner().invoke(main, ["info", str(folder), "--no-edges"])
+    result = CliRunner().invoke(main, ["info", str(folder), "--no-edges", "--no-progress"])
     assert result.exit_code == 0, result.output
     assert result.output.splitlines()[3].split()[-2:] == ["n/a", "n/a"]
 
