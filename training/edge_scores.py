@@ -31,6 +31,7 @@ from labelgen.boundary_errors import (CANNY_HIGH, CANNY_LOW, CANNY_SIGMA, DBE_TR
                                       depth_boundary_errors)
 from labelgen.disparity import disparity_edges
 from labelgen.values import DEFAULT_RADIUS, EDGE, IGNORE
+from training.metrics import companion_file
 from training.protocols import ProtocolScores
 
 REGION_NAMES = ("all", "edge", "flat")
@@ -294,17 +295,7 @@ def shard_label(label: np.ndarray | None, dataset: str | None) -> np.ndarray | N
 def label_file(edges: Path, gt: Path, name: str) -> Path:
     """The label PNG of ground truth ``name``: EDGES itself beside a ground-truth file, else
     ``EDGES/<name>.png`` (paired by name, as `dedge export-edges` names them)."""
-    edges, gt = Path(edges), Path(gt)
-    if gt.is_file():
-        if not edges.is_file():
-            raise ValueError(f"{edges}: ground truth {gt} is a file, so --edges must be a file too")
-        return edges
-    if not edges.is_dir():
-        raise ValueError(f"{edges}: ground truth {gt} is a folder, so --edges must be a folder too")
-    path = edges / f"{name}.png"
-    if not path.is_file():
-        raise ValueError(f"{edges}: no edge label {path.name} for ground truth {name}")
-    return path
+    return companion_file(edges, gt, name, ".png", "--edges", "edge label")
 
 
 def file_observer(edge_scores: EdgeScores, edges: Path | None, gt: Path):

@@ -383,3 +383,20 @@ def unmatched_estimates(gt: Path, est: Path) -> list[str]:
         return []
     scored = _listing(gt, "ground-truth")
     return [path.name for stem, path in _listing(est, "estimate").items() if stem not in scored]
+
+
+def companion_file(given: Path, gt: Path, name: str, suffix: str, option: str, what: str) -> Path:
+    """The file of ``option`` (``--edges``, ``--calib``) that goes with ground truth ``name``:
+    ``given`` itself beside a ground-truth file, else ``given/<name><suffix>`` (paired by name,
+    as :func:`pair_files` pairs estimates). Raises ValueError naming what does not fit."""
+    given, gt = Path(given), Path(gt)
+    if gt.is_file():
+        if not given.is_file():
+            raise ValueError(f"{given}: ground truth {gt} is a file, so {option} must be a file too")
+        return given
+    if not given.is_dir():
+        raise ValueError(f"{given}: ground truth {gt} is a folder, so {option} must be a folder too")
+    path = given / f"{name}{suffix}"
+    if not path.is_file():
+        raise ValueError(f"{given}: no {what} {path.name} for ground truth {name}")
+    return path

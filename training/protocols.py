@@ -27,8 +27,8 @@ from tqdm import tqdm
 from converters.formats.kitti import read_obj_map
 from converters.formats.middlebury import read_middlebury_calib
 from dedge_data import catalog
-from training.metrics import (PERCENT, check_inputs, interpolate_background, pair_files, read_disparity_file,
-                              read_disparity_pfm, read_noc_file, unmatched_estimates)
+from training.metrics import (PERCENT, check_inputs, companion_file, interpolate_background, pair_files,
+                              read_disparity_file, read_disparity_pfm, read_noc_file, unmatched_estimates)
 from training.protocol_base import COUNT_KEYS, PIXEL_METRICS, Protocol, error_quantile
 from training.protocols_bench import RESOLUTION_SCALE, Eth3dProtocol, MiddleburyProtocol, resolution_in
 from training.protocols_kitti import Kitti2012Protocol, KittiProtocol
@@ -211,17 +211,7 @@ def calib_file(calib: Path | None, gt: Path, name: str) -> Path | None:
     in the folder given (one is required for every image)."""
     if calib is None:
         return None
-    calib = Path(calib)
-    if Path(gt).is_file():
-        if not calib.is_file():
-            raise ValueError(f"{calib}: ground truth {gt} is a file, so --calib must be a file too")
-        return calib
-    if not calib.is_dir():
-        raise ValueError(f"{calib}: ground truth {gt} is a folder, so --calib must be a folder too")
-    path = calib / f"{name}{CALIB_SUFFIX}"
-    if not path.is_file():
-        raise ValueError(f"{calib}: no calib file {path.name} for ground truth {name}")
-    return path
+    return companion_file(calib, gt, name, CALIB_SUFFIX, "--calib", "calib file")
 
 
 def _file_context(pair: dict, gt: Path, calib: Path | None, resolution: str | None) -> dict[str, Any]:

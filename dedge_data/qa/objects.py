@@ -140,6 +140,23 @@ def _blobs(off: np.ndarray, region: np.ndarray, sparse: bool) -> tuple[int, np.n
     return cv2.connectedComponents(mask, connectivity=8)
 
 
+def _mark_nearer_surfaces(nearer: np.ndarray, off_points: np.ndarray, near_points: np.ndarray,
+                          gx: np.ndarray, gy: np.ndarray, d: np.ndarray) -> None:
+    """Peel further surfaces off a region's main one (a row of buildings is one "building" region):
+    the nearer of each split's two surfaces is a candidate object, marked in ``nearer`` (a missing
+    object may cover more of its fill region than the surface behind it). ``gx``, ``gy``: the
+    points' frame coordinates."""
+    rest, level_off, level_near = np.arange(d.size), off_points, near_points
+    for _ in range(PEEL_LEVELS):
+        near = rest[level_near]
+        nearer[gy[near].astype(np.intp), gx[near].astype(np.intp)] = True
+        rest = rest[~level_off]
+        peeled = split_surfaces(gx[rest], gy[rest], d[rest]) if rest.size >= MIN_REGION_POINTS else None
+        if peeled is None:
+            break
+        level_off, _, level_near = peeled
+
+
 def object_figures(disp: np.ndarray, valid: np.ndarray, semantic: np.ndarray | None,
                    instance: np.ndarray | None, things: frozenset[int] | None) -> ObjectFigures | None:
     """Merged and missing evidence over every label region with enough valid disparity.
@@ -175,18 +192,7 @@ def object_figures(disp: np.ndarray, valid: np.ndarray, semantic: np.ndarray | N
         if split is None:
             continue
         off_points, _, near_points = split
-        # Peel further surfaces off the main one (a row of buildings is one "building" region):
-        # the nearer of each split's two surfaces is a candidate object (a missing object may
-        # cover more of its fill region than the surface behind it).
-        rest, level_off, level_near = np.arange(d.size), off_points, near_points
-        for _ in range(PEEL_LEVELS):
-            near = rest[level_near]
-            nearer[ys[near] + y0, xs[near] + x0] = True
-            rest = rest[~level_off]
-            peeled = split_surfaces(gx[rest], gy[rest], d[rest]) if rest.size >= MIN_REGION_POINTS else None
-            if peeled is None:
-                break
-            level_off, _, level_near = peeled
+        _mark_nearer_surfaces(nearer, off_points, near_points, gx, gy, d)
         if off_points.sum() < MIN_BLOB_POINTS:
             continue
         key = int(keys[y0 + ys[0], x0 + xs[0]])

@@ -18,9 +18,7 @@ MAX_FUNCTION_LINES = 60
 # lead shrinks this list as they are fixed (test_the_allow_list_holds_only_current_violations
 # fails on an entry that no longer violates, so the list can only shrink). Module entries are
 # paths, function entries path::qualified.name.
-ALLOWED = frozenset({
-    "dedge_data/qa/objects.py::object_figures",   # 61 lines
-})
+ALLOWED: frozenset[str] = frozenset()
 
 
 def _functions(tree: ast.AST, prefix: str = "") -> list[tuple[str, int]]:
