@@ -55,8 +55,11 @@ class Timings:
 
 def interleaved(phases: dict[str, Callable[[], object]], rounds: int, *,
                 before: Callable[[], None] | None = None, cores: dict[str, set[int]] | None = None,
-                warmup: int = 0) -> dict[str, Timings]:
+                warmup: int = 0, rotate: bool = False) -> dict[str, Timings]:
     """Run every phase once per round, in turn, for ``rounds`` rounds (after ``warmup`` untimed ones).
+
+    ``rotate``: each round starts one phase later, so that no phase always runs first (after the
+    previous round's last phase has left the caches and allocator in its own state).
 
     ``before`` runs untimed ahead of each phase (e.g. removing the last run's output); ``cores``
     pins a phase to those cores while it runs. A phase that returns a float has timed itself
@@ -65,8 +68,11 @@ def interleaved(phases: dict[str, Callable[[], object]], rounds: int, *,
     """
     timings = {name: Timings() for name in phases}
     allowed = os.sched_getaffinity(0)
+    names = list(phases)
     for round_number in range(warmup + rounds):
-        for name, run in phases.items():
+        shift = round_number % len(names) if rotate else 0
+        for name in names[shift:] + names[:shift]:
+            run = phases[name]
             if before is not None:
                 before()
             os.sched_setaffinity(0, (cores or {}).get(name, allowed))

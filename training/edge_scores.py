@@ -6,8 +6,8 @@ boundary errors (labelgen.boundary_errors). Definitions and sources: docs/edge-s
   label pixel (value 1); ``flat``: the other scored pixels; ``all``: both (the plain protocol).
   Each region is scored by the protocol itself (its masks, metrics and averaging), through
   ProtocolScores, so every preset, and every preset added later, is reported per region; a preset
-  whose record is a sum over pixels reduces its own per-pixel maps of the plain scoring under the
-  band (Protocol.record_within), so the regions cost little on top of it (benchmarks/edge_regions.py).
+  that keeps the per-pixel maps of its plain scoring makes both regions' records from them
+  (Protocol.split_record), so the regions cost little on top of it (benchmarks/edge_regions.py).
 - distance bins: |d - d*| pooled over the scored pixels with an estimate whose distance to the
   nearest label pixel falls in (0-1], (1-2], (2-4], (4-8], (8-16] or beyond 16 px (0 is in the first).
 
@@ -32,6 +32,7 @@ from labelgen.boundary_errors import (CANNY_HIGH, CANNY_LOW, CANNY_SIGMA, DBE_TR
 from labelgen.disparity import disparity_edges
 from labelgen.values import DEFAULT_RADIUS, EDGE, IGNORE
 from training.metrics import companion_file
+from training.protocol_base import record_minus
 from training.protocols import ProtocolScores
 
 REGION_NAMES = ("all", "edge", "flat")
@@ -39,14 +40,21 @@ DISTANCE_BINS_PX = (1.0, 2.0, 4.0, 8.0, 16.0)   # upper ends of the bins; the la
 BIN_OUTLIER_PX = 3.0                            # the bins' share of errors > 3 px (KITTI's Out-3)
 FROM_LABELS = "depth-edge labels"
 FROM_DISPARITY = "ground-truth disparity"
-# Presets whose per-image record is a sum over single pixels (counts and error sums): the flat
-# region's record is the plain record less the edge band's, and the band's is reduced from the
-# plain protocol's own per-pixel maps (Protocol.score_image_maps / record_within), so no pixel is
-# scored twice. Presets whose figures of a pixel set depend only on those pixels' own values
-# (PIXELWISE_PROTOCOLS: not kitti2012, which fills holes along rows) score the band on its pixels
-# packed together and the flat region over the frame; kitti2012 scores both over the frame.
-# tests/training/test_edge_scores*.py check every way against scoring each region whole.
-ADDITIVE_PROTOCOLS = frozenset({"kitti", "sceneflow-psmnet"})
+# How each preset's regions are scored; tests/training/test_edge_scores*.py check every way
+# against scoring each region over the whole frame.
+# - With the maps (the arrays the plain scoring was given): the plain scoring keeps its per-pixel
+#   maps (Protocol.score_image_maps), and the band's and the flat region's records are made from
+#   them (Protocol.split_record), so no pixel is scored twice. The band's figures are those of
+#   scoring it alone, to the bit; the flat region's counts (and quantiles) are the frame's less the
+#   band's, and its error means come from error sums less the band's (equal up to float rounding).
+#   MAPS_PROTOCOLS is every preset.
+# - Without them (other arrays): the presets whose figures of a pixel set depend only on those
+#   pixels' own values (PIXELWISE_PROTOCOLS: not kitti2012, which fills holes along rows) score the
+#   band on its pixels packed together, the flat region over the frame (ADDITIVE_PROTOCOLS, whose
+#   record is a sum over single pixels: the plain record less the band's); kitti2012 scores both
+#   over the frame.
+ADDITIVE_PROTOCOLS = frozenset({"kitti", "sceneflow-psmnet", "raft-stereo"})
+MAPS_PROTOCOLS = ADDITIVE_PROTOCOLS | {"sceneflow-openstereo", "middlebury", "eth3d", "kitti2012"}
 PIXELWISE_PROTOCOLS = ADDITIVE_PROTOCOLS | {"sceneflow-openstereo", "raft-stereo", "middlebury", "eth3d"}
 
 
@@ -108,15 +116,6 @@ def _compact(index: np.ndarray, width: int, arrays: dict[str, np.ndarray | None]
     return packed
 
 
-def _minus(whole: Any, part: Any) -> Any:
-    """``whole - part`` for the numbers of a record (nested dicts); flags and labels as in whole."""
-    if isinstance(whole, dict):
-        return {key: _minus(value, part[key]) if key in part else value for key, value in whole.items()}
-    if isinstance(whole, bool) or not isinstance(whole, (int, float)):
-        return whole
-    return whole - part
-
-
 class EdgeScores:
     """Collects the edge / flat regions, distance bins and DBE of images already scored by a
     ProtocolScores (``all``): call :meth:`add` with that object right after its own ``add``."""
@@ -159,12 +158,12 @@ class EdgeScores:
         scored = protocol.mask(gt, valid, cap) if maps is None else maps["scored"]
         if maps is not None:   # the plain protocol's own per-pixel maps, reduced under the band
             band = scored & near
-            self._add_band_record(last, protocol.record_within(maps, band))
+            self._add_records(last, *protocol.split_record(maps, band, last["record"]))
             band_pixels = int(np.count_nonzero(band))
         elif protocol.name in PIXELWISE_PROTOCOLS:
             band_record, band_pixels = self._score_packed(est, gt, valid, near, image, protocol, cap)
             if protocol.name in ADDITIVE_PROTOCOLS:
-                self._add_band_record(last, band_record)
+                self._add_records(last, band_record, record_minus(last["record"], band_record))
             else:
                 self.edge.extend({"records": [{**last, "record": band_record}]})
                 self.flat.add(est, gt, valid & ~near, **image)
@@ -185,10 +184,10 @@ class EdgeScores:
         self._images.append(record)
         return record
 
-    def _add_band_record(self, last: dict, band_record: dict) -> None:
-        """The edge band's record beside the plain entry ``last``; flat = the plain record less it."""
+    def _add_records(self, last: dict, band_record: dict, flat_record: dict) -> None:
+        """The edge band's and the flat region's records beside the plain entry ``last``."""
         self.edge.extend({"records": [{**last, "record": band_record}]})
-        self.flat.extend({"records": [{**last, "record": _minus(last["record"], band_record)}]})
+        self.flat.extend({"records": [{**last, "record": flat_record}]})
 
     def _score_packed(self, est: np.ndarray, gt: np.ndarray, valid: np.ndarray, near: np.ndarray,
                       image: dict[str, Any], protocol: Any, cap: float | None) -> tuple[dict, int]:
@@ -313,5 +312,5 @@ def file_observer(edge_scores: EdgeScores, edges: Path | None, gt: Path):
 
 
 __all__ = ["ADDITIVE_PROTOCOLS", "DISTANCE_BINS_PX", "EdgeScores", "FROM_DISPARITY", "FROM_LABELS",
-           "PIXELWISE_PROTOCOLS", "REGION_NAMES", "band_kernel", "bin_names", "distance_bin_counts", "edge_distance",
+           "MAPS_PROTOCOLS", "PIXELWISE_PROTOCOLS", "REGION_NAMES", "band_kernel", "bin_names", "distance_bin_counts", "edge_distance",
            "file_observer", "label_file", "near_edges", "shard_label"]

@@ -32,12 +32,25 @@ def bad_name(threshold: float) -> str:
     return f"bad-{threshold:.1f}"
 
 
-def error_quantile(sorted_errors: np.ndarray, q: float) -> float:
-    """A50 / A90 / ...: the ascending errors' element at index floor(n * q), the product taken in
-    single precision, exactly as ETH3D's two-view program indexes its sorted errors: no
+def quantile_index(size: int, q: float) -> int:
+    """Where A50 / A90 / ... sit among ``size`` ascending errors: index floor(n * q), the product
+    taken in single precision, exactly as ETH3D's two-view program indexes its sorted errors: no
     interpolation, so the figure is an error that occurs, and n >= 1 never indexes past the end."""
-    index = int(np.floor(np.float32(sorted_errors.size) * np.float32(q)))
-    return float(sorted_errors[min(index, sorted_errors.size - 1)])
+    return min(int(np.floor(np.float32(size) * np.float32(q))), size - 1)
+
+
+def error_quantile(sorted_errors: np.ndarray, q: float) -> float:
+    """A50 / A90 / ... of ascending errors (quantile_index)."""
+    return float(sorted_errors[quantile_index(sorted_errors.size, q)])
+
+
+def record_minus(whole: Any, part: Any) -> Any:
+    """``whole - part`` for the numbers of a record (nested dicts); flags and labels as in whole."""
+    if isinstance(whole, dict):
+        return {key: record_minus(value, part[key]) if key in part else value for key, value in whole.items()}
+    if isinstance(whole, bool) or not isinstance(whole, (int, float)):
+        return whole
+    return whole - part
 
 
 def mean_of(values: list) -> float | None:
@@ -92,15 +105,23 @@ class Protocol:
     def score_image_maps(self, est: np.ndarray, gt: np.ndarray, valid: np.ndarray, noc: np.ndarray | None,
                          obj_map: np.ndarray | None, holes: np.ndarray | None, max_disp: float | None,
                          context: Context) -> tuple[dict, dict | None]:
-        """score_image's record and, for a preset whose record is a sum over single pixels, the
-        per-pixel maps it summed (``scored``: the pixels counted, and what :meth:`record_within`
-        needs), so a region of the frame is scored without the per-pixel work again; else None."""
+        """score_image's record and, for a preset that can score a region of the frame from them,
+        the per-pixel maps it computed (``scored``: the pixels counted, and what
+        :meth:`split_record` needs), so a region is scored without the per-pixel work again;
+        else None."""
         return self.score_image(est, gt, valid, noc, obj_map, holes, max_disp, context), None
 
     def record_within(self, maps: dict, region: np.ndarray) -> dict:
         """The record score_image gives the image with ``valid & region``, from its maps;
         ``region`` lies within ``maps["scored"]`` (the caller intersects it, once)."""
-        raise NotImplementedError(f"{self.name}: its record is no sum over pixels")
+        raise NotImplementedError(f"{self.name}: it hands out no per-pixel maps")
+
+    def split_record(self, maps: dict, region: np.ndarray, record: dict) -> tuple[dict, dict]:
+        """The records of ``region`` and of the other scored pixels, from the image's maps and its
+        ``record``: here the region's by record_within and the rest as the record less it (a
+        record that is a sum over pixels; equal up to float rounding to scoring the rest alone)."""
+        inside = self.record_within(maps, region)
+        return inside, record_minus(record, inside)
 
     def image_metrics(self, record: dict) -> dict[str, Any]:
         return record
@@ -115,4 +136,5 @@ class Protocol:
 
 
 __all__ = ["BAD_THRESHOLDS_PX", "COUNT_KEYS", "Context", "ERROR_QUANTILES", "PIXEL_METRICS", "Protocol",
-           "SCENEFLOW_MAX_DISP", "bad_name", "error_quantile", "mean_of", "per_image_mean"]
+           "SCENEFLOW_MAX_DISP", "bad_name", "error_quantile", "mean_of", "per_image_mean", "quantile_index",
+           "record_minus"]

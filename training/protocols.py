@@ -123,7 +123,7 @@ class ProtocolScores:
 
     def pixel_maps(self, est: np.ndarray, gt: np.ndarray, valid: np.ndarray, noc: np.ndarray | None = None,
                    obj_map: np.ndarray | None = None, holes: np.ndarray | None = None) -> dict | None:
-        """The per-pixel maps the last image's protocol summed (Protocol.score_image_maps), when
+        """The per-pixel maps the last image's protocol computed (Protocol.score_image_maps), when
         these are the very arrays it was given (the same objects), else None: what
         training.edge_scores reduces under its masks instead of scoring the band again. Only the
         last image's maps are held."""

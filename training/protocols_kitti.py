@@ -9,7 +9,7 @@ import numpy as np
 from dedge_data import catalog
 from training.metrics import (REGIONS, MetricAccumulator, counts_within, image_counts, interpolate_background,
                               metrics_from_counts, percent_share, pixel_errors)
-from training.protocol_base import Protocol, per_image_mean
+from training.protocol_base import Protocol, per_image_mean, record_minus
 
 PROTOCOL_KITTI2012 = "kitti2012"
 # KITTI 2012 devkit cpp/evaluate_stereo.cpp: disparityErrorsOutlier counts d_err > 1..5 px; its
@@ -72,23 +72,52 @@ class Kitti2012Protocol(Protocol):
     error_metric = "avg-all"
 
     def score_image(self, est, gt, valid, noc, obj_map, holes, max_disp, context):
+        return self.score_image_maps(est, gt, valid, noc, obj_map, holes, max_disp, context)[0]
+
+    def score_image_maps(self, est, gt, valid, noc, obj_map, holes, max_disp, context):
+        """The record, and the maps a region is scored from (split_record): the filling looks at
+        the estimate's holes alone, not at which pixels are scored, so the filled estimate's error
+        of each pixel serves every region."""
         has_estimate = np.ones(gt.shape, bool) if holes is None else ~np.asarray(holes, bool)
         if holes is not None and has_estimate.any():
             est = interpolate_background(est, has_estimate)
         else:
             est = self._fill_holes(est, holes)
-        errors = np.abs(est.astype(np.float64) - gt)
-        scored = self.mask(gt, valid, max_disp)
-        record = {}
-        for region in REGIONS:
-            if region == "Noc" and noc is None:
+        maps = {"scored": self.mask(gt, valid, max_disp), "error": np.abs(est.astype(np.float64) - gt),
+                "has_estimate": has_estimate, "noc": noc}
+        record, maps["sums"] = self._within(maps, maps["scored"])
+        return record, maps
+
+    def _within(self, maps: dict, region: np.ndarray) -> tuple[dict, dict]:
+        """The record of the pixels ``region`` and, per region of it, the sums it is made of."""
+        record, sums = {}, {}
+        for name in REGIONS:
+            if name == "Noc" and maps["noc"] is None:
                 continue
-            mask = scored if region == "All" else scored & np.asarray(noc, dtype=bool)
-            n, region_errors = int(mask.sum()), errors[mask]
-            figures = {f"out-{t}": percent_share(int((region_errors > t).sum()), n) for t in KITTI2012_THRESHOLDS_PX}
-            record[region] = {**figures, "avg": float(region_errors.mean()) if n else None,
-                              "density": percent_share(int((mask & has_estimate).sum()), n), "pixels": n}
-        return record
+            mask = region if name == "All" else region & np.asarray(maps["noc"], dtype=bool)
+            errors = maps["error"].ravel()[mask.ravel()]   # row-major, as error[mask]
+            sums[name] = {"pixels": int(errors.size), "sum": float(errors.sum()),
+                          "over": {t: int(np.count_nonzero(errors > t)) for t in KITTI2012_THRESHOLDS_PX},
+                          "estimated": int(np.count_nonzero(mask & maps["has_estimate"]))}
+            record[name] = self._figures(sums[name])
+        return record, sums
+
+    @staticmethod
+    def _figures(sums: dict) -> dict:
+        n = sums["pixels"]
+        figures = {f"out-{t}": percent_share(sums["over"][t], n) for t in KITTI2012_THRESHOLDS_PX}
+        # np.mean is the sum over the count: this is the region's errors.mean(), bit for bit
+        return {**figures, "avg": sums["sum"] / n if n else None,
+                "density": percent_share(sums["estimated"], n), "pixels": n}
+
+    def record_within(self, maps, region):
+        return self._within(maps, region)[0]
+
+    def split_record(self, maps, region, record):
+        """The region's record from its pixels; the rest's from the frame's sums less the region's
+        (its out-t and density exact, its avg equal to its errors' mean up to float rounding)."""
+        inside, sums = self._within(maps, region)
+        return inside, {name: self._figures(record_minus(maps["sums"][name], s)) for name, s in sums.items()}
 
     def summarize(self, records):
         block = per_image_mean(records)

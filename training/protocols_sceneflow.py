@@ -77,17 +77,42 @@ class OpenStereoProtocol(Protocol):
         return super().mask(gt, valid, max_disp) & (gt > 0)
 
     def score_image(self, est, gt, valid, noc, obj_map, holes, max_disp, context):
+        return self.score_image_maps(est, gt, valid, noc, obj_map, holes, max_disp, context)[0]
+
+    def score_image_maps(self, est, gt, valid, noc, obj_map, holes, max_disp, context):
         mask = self.mask(gt, valid, max_disp)
         est = self._fill_holes(est, holes)
-        error = np.abs(est.astype(np.float64) - gt)[mask]
-        n = int(mask.sum())
+        maps = {"scored": mask, "abs_error": np.abs(est.astype(np.float64) - gt), "d1": d1_bad_pixels(est, gt)}
+        record, maps["sums"] = self._within(maps, mask)
+        return record, maps
 
-        def share(bad: np.ndarray) -> float:
-            return PERCENT * float(bad.sum()) / n if n else 0.0
+    def _within(self, maps, region):
+        """The record of the pixels ``region``, and the sums it is made of (pixels, error sum, and
+        the count of each outlier figure)."""
+        errors = maps["abs_error"].ravel()[region.ravel()]   # row-major, as error[mask]
+        n = int(errors.size)
+        sums = {"pixels": n, "abs_error_sum": float(errors.sum()),
+                "D1-all": int(np.count_nonzero(maps["d1"].ravel()[region.ravel()])),
+                **{f">{t}px": int(np.count_nonzero(errors > t)) for t in OPENSTEREO_THRESHOLDS_PX}}
+        return self._record(sums, sums["abs_error_sum"] / n if n else 0.0), sums   # = errors.mean(), bit for bit
 
-        record = {"EPE": float(error.mean()) if n else 0.0, "D1-all": share(d1_bad_pixels(est, gt)[mask])}
-        record.update({f">{t}px": share(error > t) for t in OPENSTEREO_THRESHOLDS_PX})
-        return {"All": {**record, "pixels": n}}
+    @staticmethod
+    def _record(sums: dict, epe: float) -> dict:
+        n = sums["pixels"]
+        shares = {k: PERCENT * v / n if n else 0.0 for k, v in sums.items() if k not in ("pixels", "abs_error_sum")}
+        return {"All": {"EPE": epe, **shares, "pixels": n}}
+
+    def record_within(self, maps, region):
+        return self._within(maps, region)[0]
+
+    def split_record(self, maps, region, record):
+        """The region's record from its pixels; the rest's from the frame's sums less the region's:
+        its outlier shares exact, its EPE (error sum / pixels) equal to the mean of its own errors
+        up to float rounding."""
+        inside, sums = self._within(maps, region)
+        rest = {k: maps["sums"][k] - v for k, v in sums.items()}
+        n = rest["pixels"]
+        return inside, self._record(rest, rest["abs_error_sum"] / n if n else 0.0)
 
     def summarize(self, records):
         block = per_image_mean(records)
@@ -146,12 +171,20 @@ class RaftStereoProtocol(Protocol):
         return mask if max_disp is None else mask & (np.abs(gt) < max_disp)
 
     def score_image(self, est, gt, valid, noc, obj_map, holes, max_disp, context):
+        return self.score_image_maps(est, gt, valid, noc, obj_map, holes, max_disp, context)[0]
+
+    def score_image_maps(self, est, gt, valid, noc, obj_map, holes, max_disp, context):
         key = self.validator_for(context.get("dataset"))
         mask = self.mask(gt, valid, max_disp)
-        error = np.abs(self._fill_holes(est, holes).astype(np.float64) - np.where(mask, gt, 0))[mask]
-        over = int((error > RAFT_VALIDATORS[key].threshold_px).sum())
-        return {"All": {"abs_error_sum": float(error.sum()), "over": over, "pixels": int(mask.sum())},
-                "validator": key}
+        error = np.abs(self._fill_holes(est, holes).astype(np.float64) - np.where(mask, gt, 0))
+        maps = {"scored": mask, "abs_error": error, "validator": key}
+        return self.record_within(maps, mask), maps
+
+    def record_within(self, maps, region):
+        errors = maps["abs_error"].ravel()[region.ravel()]   # row-major, as error[mask]
+        over = int((errors > RAFT_VALIDATORS[maps["validator"]].threshold_px).sum())
+        return {"All": {"abs_error_sum": float(errors.sum()), "over": over, "pixels": int(errors.size)},
+                "validator": maps["validator"]}
 
     def image_metrics(self, record):
         c, validator = record["All"], RAFT_VALIDATORS[record.get("validator", "things")]

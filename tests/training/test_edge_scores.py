@@ -16,7 +16,7 @@ from converters.formats.kitti import write_kitti_disparity
 from dedge_data.cli import main
 from labelgen.boundary_errors import DBE_TRUNCATION_PX, depth_boundary_errors
 from labelgen.disparity import disparity_edges
-from training.edge_scores import (ADDITIVE_PROTOCOLS, DISTANCE_BINS_PX, FROM_DISPARITY, FROM_LABELS, EdgeScores,
+from training.edge_scores import (DISTANCE_BINS_PX, FROM_DISPARITY, FROM_LABELS, MAPS_PROTOCOLS, EdgeScores,
                                   bin_names, near_edges, shard_label)
 from training.protocols import PROTOCOLS, ProtocolScores
 
@@ -55,7 +55,7 @@ def _summaries(scores: ProtocolScores) -> dict:
     return json.loads(json.dumps(scores.summary()))
 
 
-@pytest.mark.parametrize("protocol", sorted(ADDITIVE_PROTOCOLS))
+@pytest.mark.parametrize("protocol", sorted(MAPS_PROTOCOLS))
 def test_the_flat_region_by_difference_equals_scoring_it_whole(protocol):
     """The fast path (band packed, flat = plain record less the band's) against scoring each
     region over the whole frame, with holes, noc, obj_map and a ground-truth cap in play."""
