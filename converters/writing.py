@@ -13,7 +13,7 @@ from converters import registry
 from converters.base import DatasetConverter, RawSample, SampleError, SampleRef
 from converters.edges import edge_map
 from converters.planning import ShardTask
-from dedge_data import schema
+from dedge_data import catalog, schema
 from dedge_data.catalog import DISPARITY_NONE
 from dedge_data.shards import ShardWriter
 from dedge_data.shards.encoded import EncodedSample
@@ -71,11 +71,14 @@ def sample_warnings(ref: SampleRef, raw: RawSample) -> list[SampleWarning]:
     """The warnings of a sample that passed the schema check (``schema.sample_warnings``).
 
     A split published without ground truth (``disparity_source`` none: KITTI, Middlebury and
-    ETH3D test scenes) is expected to have no valid pixel, so that is no warning there.
+    ETH3D test scenes) is expected to have no valid pixel, and a dataset of grey views (the
+    catalog's ``grey_views``: ETH3D) a grey left view, so neither is a warning there.
     """
     ground_truth = raw.attrs.get("disparity_source") != DISPARITY_NONE
+    dataset = raw.attrs.get("dataset")
+    colour = not (dataset in catalog.NAMES and catalog.facts(dataset).grey_views)
     return [SampleWarning(key=ref.key, kind=kind, detail=detail)
-            for kind, detail in schema.sample_warnings(raw.arrays, ground_truth=ground_truth)]
+            for kind, detail in schema.sample_warnings(raw.arrays, ground_truth=ground_truth, colour=colour)]
 
 
 def _schema_failure(ref: SampleRef, raw: RawSample, err: schema.SchemaError) -> SampleError:

@@ -55,6 +55,9 @@ class DatasetFacts:
     # differ by scene (Middlebury, ETH3D) or it is not checked here. KITTI's frames differ by a few
     # pixels (370-376 x 1224-1242): the commonest, 375 x 1242.
     frame_size: tuple[int, int] | None = None
+    # Its views are grey, stored as three equal channels (ETH3D two-view): a grey left view is
+    # what the dataset is, so it is no sample warning there (schema.sample_warnings).
+    grey_views: bool = False
 
     @property
     def train_split(self) -> str:
@@ -151,7 +154,7 @@ DATASETS: tuple[DatasetFacts, ...] = (
         label_spec=None, disparity_source=DISPARITY_GT_LIDAR, class_palette=None,
         converter="converters.eth3d:Eth3dConverter",
         synthetic_writer="dedge_data.synthetic.eth3d_tree:WRITER",
-        eval_protocol="eth3d"),
+        eval_protocol="eth3d", grey_views=True),
 )
 
 _BY_NAME: dict[str, DatasetFacts] = {facts.name: facts for facts in DATASETS}

@@ -72,7 +72,7 @@ IMPLIED_MASKS: dict[str, str] = {"noc_valid": "valid"}
 # The kinds of sample warning: converted (the data may well be real), but worth a look; recorded
 # in the manifest, counted by ``dedge convert`` and ``dedge info`` (docs/format.md, "warnings").
 WARN_NO_GROUND_TRUTH = "no-valid-ground-truth"    # valid is 0 everywhere, though GT was expected
-WARN_GREY_LEFT = "grey-left-view"                 # R == G == B everywhere: every dataset is colour
+WARN_GREY_LEFT = "grey-left-view"                 # R == G == B everywhere, in a colour dataset
 WARN_BEYOND_WIDTH = "disparity-beyond-width"      # a valid disparity >= the frame width
 WARNING_KINDS: tuple[str, ...] = (WARN_NO_GROUND_TRUTH, WARN_GREY_LEFT, WARN_BEYOND_WIDTH)
 
@@ -256,14 +256,15 @@ def validate(arrays: Mapping[str, np.ndarray], where: str = "") -> tuple[int, in
     return frame_shape(arrays)
 
 
-def sample_warnings(arrays: Mapping[str, np.ndarray], *, ground_truth: bool = True
-                    ) -> list[tuple[str, str]]:
+def sample_warnings(arrays: Mapping[str, np.ndarray], *, ground_truth: bool = True,
+                    colour: bool = True) -> list[tuple[str, str]]:
     """``(kind, detail)`` of each WARNING_KINDS a sound sample shows (call after ``validate``).
 
     Nothing here is refused, since real frames do this (a night frame without LiDAR returns, a
     disparity of a near object beyond a small crop), but such a frame teaches a network nothing,
     or something wrong, so it is recorded. ``ground_truth=False`` (a test split published without
-    disparity) expects no valid pixel. Cheap for the common sample: a maximum per disparity map
+    disparity) expects no valid pixel; ``colour=False`` (a dataset of grey views, ETH3D) expects
+    a grey left view. Cheap for the common sample: a maximum per disparity map
     and one image row decide it.
     """
     found: list[tuple[str, str]] = []
@@ -271,7 +272,7 @@ def sample_warnings(arrays: Mapping[str, np.ndarray], *, ground_truth: bool = Tr
     if ground_truth and not np.asarray(arrays["valid"]).any():
         found.append((WARN_NO_GROUND_TRUTH,
                       f"valid is 0 at every pixel of the {width}x{height} frame"))
-    if _is_grey(np.asarray(arrays["left"])):
+    if colour and _is_grey(np.asarray(arrays["left"])):
         found.append((WARN_GREY_LEFT, "left: R == G == B at every pixel (a grey image)"))
     beyond = [f"{name}: {int(np.count_nonzero(disp >= width))} value(s) >= the frame width "
               f"{width} px (max {float(disp.max()):g})"

@@ -21,7 +21,7 @@ from converters.formats.middlebury import read_middlebury_calib, read_middlebury
 from converters.formats.pfm import read_pfm, read_pfm_with_scale
 from converters.pipeline import ConversionError
 from dedge_data.cli import main
-from dedge_data.shards import ShardSet
+from dedge_data.shards import Manifest, ShardSet
 from tests.helpers.depth_datasets import SIZE, assert_checksums, convert, make_dangling, read_png, run_tools, truncate
 from tests.helpers.disparity_datasets import assert_decode_refuses, assert_disparity_edges, tree_fixtures
 from tests.helpers.middlebury_format import assert_reads_back, planned_records
@@ -178,6 +178,15 @@ def test_real_playground_pair_converts(tmp_path, real_data):
     np.testing.assert_array_equal(arrays["left"], read_image(scene / "im0.png"))
     assert shards.attrs("eth3d/training/playground_1l")["calibration"] == {
         "fx": 542.019, "baseline": 0.0595549, "doffs": 0.0, "ndisp": 941}
+    # ETH3D's views are grey (catalog grey_views): that is no grey-left-view warning here
+    assert Manifest.load(tmp_path / "out").warnings == []
+
+
+def test_grey_views_are_no_warning_in_the_grey_dataset(tree, tmp_path):
+    result = CliRunner().invoke(main, ["convert", "eth3d", str(tree), str(tmp_path / "out"), "--no-progress"])
+    assert result.exit_code == 0, result.output
+    assert "warnings" not in result.output
+    assert Manifest.load(tmp_path / "out").warnings == []
 
 
 # ---------------------------------------------------------------- hostile files and options

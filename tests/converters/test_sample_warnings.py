@@ -19,6 +19,7 @@ from click.testing import CliRunner
 from converters.formats.image import read_image, write_image
 from converters.formats.kitti import write_kitti_disparity
 from converters.formats.pfm import read_pfm, write_pfm
+from dedge_data import catalog, schema
 from dedge_data.cli import main
 from dedge_data.shards import Manifest
 from dedge_data.shards.manifest import SampleWarning
@@ -181,3 +182,12 @@ def test_a_manifest_and_sidecar_written_before_warnings_existed_still_load(tmp_p
     info = cli("info", out, "--no-edges", "--no-progress")
     assert info.exit_code == 0 and "warnings" not in info.output, info.output
     assert cli("verify", out).exit_code == 0
+
+
+def test_a_grey_left_view_is_a_warning_only_where_the_dataset_is_colour():
+    grey = np.full((4, 6, 3), 90, np.uint8)
+    arrays = {"left": grey, "right": grey, "disp": np.zeros((4, 6), np.float32),
+              "valid": np.ones((4, 6), np.uint8)}
+    assert [kind for kind, _ in schema.sample_warnings(arrays)] == ["grey-left-view"]
+    assert schema.sample_warnings(arrays, colour=False) == []
+    assert [d.name for d in catalog.DATASETS if d.grey_views] == ["eth3d"]
