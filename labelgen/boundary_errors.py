@@ -15,7 +15,8 @@ Koch, Liebel, Fraundorfer, Koerner, "Evaluation of CNN-based single-image depth 
 Departures (docs/edge-scores.md): the map is a disparity (iBims-1 scores depth); the reference is the
 depth-edge label's value-1 pixels thinned to one-pixel lines (iBims-1's are drawn one pixel wide);
 holes are left out of the Canny smoothing by its mask (iBims-1 sets them to NaN); predicted edges
-on ignore pixels (255) are dropped, since nothing is known there. numpy, OpenCV and scikit-image.
+on ignore pixels (255) are dropped, since nothing is known there; distances are exact and the same
+on every run (labelgen.distances). numpy, OpenCV and scikit-image.
 """
 
 from __future__ import annotations
@@ -23,10 +24,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from skimage import feature
 
+from labelgen.distances import distance_to_nearest
 from labelgen.thinning import thin
 from labelgen.values import EDGE, IGNORE
 
@@ -67,11 +68,6 @@ def reference_edges(label: np.ndarray) -> np.ndarray:
     return thin(np.asarray(label) == EDGE)
 
 
-def _distance_to(pixels: np.ndarray) -> np.ndarray:
-    """Exact Euclidean distance of every pixel to the nearest True pixel of ``pixels`` (any)."""
-    return cv2.distanceTransform((~pixels).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-
-
 def depth_boundary_errors(disp: np.ndarray, label: np.ndarray,
                           has_estimate: np.ndarray | None = None) -> DepthBoundaryErrors | None:
     """``dbe_acc`` and ``dbe_comp`` of the estimate ``disp`` against the depth-edge ``label``
@@ -84,13 +80,13 @@ def depth_boundary_errors(disp: np.ndarray, label: np.ndarray,
     if n_reference == 0:
         return None
     predicted = predicted_edges(disp, has_estimate) & (label != IGNORE)
-    to_reference = _distance_to(reference)
+    to_reference = distance_to_nearest(reference)
     near = predicted & (to_reference < DBE_TRUNCATION_PX)
     n_predicted = int(predicted.sum())
     if not near.any():
         return DepthBoundaryErrors(DBE_TRUNCATION_PX, DBE_TRUNCATION_PX, n_predicted, n_reference)
     acc = float(to_reference[near].astype(np.float64).mean())
-    to_predicted = _distance_to(predicted)
+    to_predicted = distance_to_nearest(predicted)
     both_ways = (np.minimum(to_reference[predicted], DBE_TRUNCATION_PX).astype(np.float64).sum()
                  + np.minimum(to_predicted[reference], DBE_TRUNCATION_PX).astype(np.float64).sum())
     return DepthBoundaryErrors(acc, float(both_ways / (n_predicted + n_reference)), n_predicted, n_reference)

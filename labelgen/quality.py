@@ -14,15 +14,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import cv2
 import numpy as np
 
+from labelgen.distances import distance_to_nearest
 from labelgen.values import EDGE, IGNORE
 
 __all__ = ["EdgeMatch", "EdgeQuality", "edge_match", "edge_quality"]
-
-_FEATURE = 0      # cv2.distanceTransform measures the distance to the nearest zero pixel
-_BACKGROUND = 255
 
 
 class EdgeQuality(NamedTuple):
@@ -59,9 +56,7 @@ EMPTY_MATCH = EdgeMatch(0, 0, 0, 0)
 
 def _within(targets: np.ndarray, tolerance: float) -> np.ndarray:
     """Bool map: Euclidean distance to the nearest ``targets`` pixel is <= tolerance (targets non-empty)."""
-    source = np.where(targets, _FEATURE, _BACKGROUND).astype(np.uint8)
-    distance = cv2.distanceTransform(source, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    return distance <= tolerance
+    return distance_to_nearest(targets) <= tolerance
 
 
 def _check_edge_map(edge: np.ndarray, what: str) -> np.ndarray:

@@ -30,6 +30,7 @@ from dedge_data import catalog
 from labelgen.boundary_errors import (CANNY_HIGH, CANNY_LOW, CANNY_SIGMA, DBE_TRUNCATION_PX,
                                       depth_boundary_errors)
 from labelgen.disparity import disparity_edges
+from labelgen.distances import distance_to_nearest
 from labelgen.values import DEFAULT_RADIUS, EDGE, IGNORE
 from training.metrics import companion_file
 from training.protocol_base import record_minus
@@ -82,11 +83,7 @@ def near_edges(label: np.ndarray, radius: float = DEFAULT_RADIUS) -> np.ndarray:
 
 def edge_distance(label: np.ndarray) -> np.ndarray:
     """float32 H x W: exact Euclidean distance to the nearest label pixel of value 1 (inf: none)."""
-    label = np.asarray(label)
-    not_edge = (label != EDGE).astype(np.uint8)
-    if not_edge.all():
-        return np.full(label.shape, np.inf, np.float32)
-    return cv2.distanceTransform(not_edge, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return distance_to_nearest(np.asarray(label) == EDGE)
 
 
 def distance_bin_counts(est: np.ndarray, gt: np.ndarray, scored: np.ndarray,

@@ -31,7 +31,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
-import cv2
 import numpy as np
 
 from dedge_data.catalog import DENSE_DISPARITY_SOURCES
@@ -41,6 +40,7 @@ from dedge_data.qa.objects import DENSE_SHARE, object_figures
 from dedge_data.qa.photometric import photometric_fit
 from dedge_data.schema import EDGE_EDGE, EDGE_IGNORE
 from labelgen import classic_edges, depth_edges, disparity_edges, edge_match, get_spec
+from labelgen.distances import distance_to_nearest
 from labelgen.values import DEFAULT_RADIUS
 
 DEFAULT_TOLERANCE = 2.0              # match distance in px (docs/labels.md, "Quality")
@@ -150,10 +150,7 @@ def _recomputed_mismatch(arrays: Mapping[str, np.ndarray], attrs: Mapping[str, A
 
 def near_edges(edges: np.ndarray, tolerance: float) -> np.ndarray:
     """Pixels within ``tolerance`` px (Euclidean) of a True pixel of ``edges``."""
-    if not edges.any():
-        return np.zeros(edges.shape, dtype=bool)
-    source = np.where(edges, 0, 255).astype(np.uint8)   # distanceTransform measures to the nearest 0
-    return cv2.distanceTransform(source, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) <= tolerance
+    return distance_to_nearest(edges) <= tolerance   # inf where there is no edge
 
 
 def shifted_support(points: tuple[np.ndarray, np.ndarray], near: np.ndarray, dy: int, dx: int) -> float:
