@@ -27,6 +27,9 @@ finding about this scale, not a reproduction of Table 1.
 
 from __future__ import annotations
 
+if not __package__:   # run as a file: the project's packages are not importable that way
+    raise SystemExit("run it from the repository root as: python -m benchmarks.ablation")
+
 import argparse
 import json
 import math

@@ -32,6 +32,9 @@ libraries are held to one thread so "one core" means one core.
 
 from __future__ import annotations
 
+if not __package__:   # run as a file: the project's packages are not importable that way
+    raise SystemExit("run it from the repository root as: python -m benchmarks.convert")
+
 from benchmarks.timing import Load, Timings, control_speedup, interleaved, one_thread_per_library
 
 if __name__ == "__main__":   # run as a program: before numpy / OpenCV / Blosc start their pools

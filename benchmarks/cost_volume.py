@@ -13,6 +13,9 @@ volume. The load (``os.getloadavg``) is printed beside the figures.
 
 from __future__ import annotations
 
+if not __package__:   # run as a file: the project's packages are not importable that way
+    raise SystemExit("run it from the repository root as: python -m benchmarks.cost_volume")
+
 import argparse
 import sys
 

@@ -32,6 +32,9 @@ asked), so byte figures are orientation, not a promise.
 
 from __future__ import annotations
 
+if not __package__:   # run as a file: the project's packages are not importable that way
+    raise SystemExit("run it from the repository root as: python -m benchmarks.dataset_cost")
+
 from benchmarks.timing import Load, control_speedup, interleaved, one_thread_per_library
 
 if __name__ == "__main__":   # run as a program: before numpy / OpenCV / Blosc start their pools

@@ -22,6 +22,9 @@ next to ignored ones re-evaluated with the ignored pixels filled by their own la
 
 from __future__ import annotations
 
+if not __package__:   # run as a file: the project's packages are not importable that way
+    raise SystemExit("run it from the repository root as: python -m benchmarks.depth_edges")
+
 from benchmarks.timing import Load, Timings, interleaved, one_thread_per_library
 
 if __name__ == "__main__":   # run as a program (not imported by a test): before numpy, the one-core figure

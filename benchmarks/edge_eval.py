@@ -27,6 +27,9 @@ A baseline whose counts differ from boundary_counts' stops the script (exit 2), 
 
 from __future__ import annotations
 
+if not __package__:   # run as a file: the project's packages are not importable that way
+    raise SystemExit("run it from the repository root as: python -m benchmarks.edge_eval")
+
 from benchmarks.timing import Load, one_thread_per_library
 
 if __name__ == "__main__":   # run as a program: before numpy, the one-core figure

@@ -20,6 +20,9 @@ both regions from the plain protocol's own per-pixel maps (``MAPS_PROTOCOLS``: a
 
 from __future__ import annotations
 
+if not __package__:   # run as a file: the project's packages are not importable that way
+    raise SystemExit("run it from the repository root as: python -m benchmarks.edge_regions")
+
 from benchmarks.timing import Load, interleaved, one_thread_per_library
 
 if __name__ == "__main__":   # run as a program: one thread per library before numpy starts its pools

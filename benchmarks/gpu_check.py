@@ -25,6 +25,9 @@ say nothing about a GPU. Without CUDA and without ``--cpu-smoke`` it exits with 
 
 from __future__ import annotations
 
+if not __package__:   # run as a file: the project's packages are not importable that way
+    raise SystemExit("run it from the repository root as: python -m benchmarks.gpu_check")
+
 import argparse
 import json
 import math

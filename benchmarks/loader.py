@@ -35,6 +35,9 @@ only.
 
 from __future__ import annotations
 
+if not __package__:   # run as a file: the project's packages are not importable that way
+    raise SystemExit("run it from the repository root as: python -m benchmarks.loader")
+
 import re
 import tempfile
 import time

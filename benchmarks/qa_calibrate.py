@@ -13,6 +13,9 @@ measured on your own clean shards with ``--shards``.
 
 from __future__ import annotations
 
+if not __package__:   # run as a file: the project's packages are not importable that way
+    raise SystemExit("run it from the repository root as: python -m benchmarks.qa_calibrate")
+
 import argparse
 import pprint
 import sys

@@ -22,6 +22,9 @@ carry it. Each tree is converted with the real converter and scored like ``dedge
 
 from __future__ import annotations
 
+if not __package__:   # run as a file: the project's packages are not importable that way
+    raise SystemExit("run it from the repository root as: python -m benchmarks.qa_faults")
+
 import argparse
 import json
 import sys

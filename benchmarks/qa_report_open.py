@@ -19,6 +19,9 @@ with the ``x`` key (its save to localStorage included).
 
 from __future__ import annotations
 
+if not __package__:   # run as a file: the project's packages are not importable that way
+    raise SystemExit("run it from the repository root as: python -m benchmarks.qa_report_open")
+
 import argparse
 import os
 import statistics

@@ -19,6 +19,9 @@ unpaged (version 2), and uploaded straight to the server; then, for each layout 
 
 from __future__ import annotations
 
+if not __package__:   # run as a file: the project's packages are not importable that way
+    raise SystemExit("run it from the repository root as: python -m benchmarks.remote")
+
 import http.client
 import http.server
 import logging

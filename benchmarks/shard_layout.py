@@ -27,6 +27,9 @@ real requests against an S3 server).
 
 from __future__ import annotations
 
+if not __package__:   # run as a file: the project's packages are not importable that way
+    raise SystemExit("run it from the repository root as: python -m benchmarks.shard_layout")
+
 import io
 import json
 import tempfile

@@ -78,6 +78,14 @@ def test_a_benchmark_runs_as_a_module_and_its_help_names_that_command():
     assert "timed runs of each implementation, in interleaved rounds" in " ".join(argparse_help.stdout.split())
 
 
+def test_a_benchmark_run_as_a_file_says_how_to_run_it_in_one_line():
+    for path in programs():
+        result = subprocess.run([sys.executable, str(path), "--help"], cwd=REPO, capture_output=True,
+                                text=True, timeout=60)
+        assert (result.returncode, result.stdout) == (1, ""), path.name
+        assert result.stderr == f"run it from the repository root as: python -m benchmarks.{path.stem}\n"
+
+
 def test_the_contracts_keep_the_library_and_the_references_apart(tmp_path):
     config = configparser.ConfigParser(interpolation=None)
     config.read(REPO / "setup.cfg")
