@@ -13,12 +13,12 @@ from converters import registry
 from converters.base import DatasetConverter, RawSample, SampleError, SampleRef
 from converters.edges import edge_map
 from converters.planning import ShardTask
-from dedge_data import catalog, schema
-from dedge_data.catalog import DISPARITY_NONE
+from dedge_data import schema
 from dedge_data.shards import ShardWriter
 from dedge_data.shards.encoded import EncodedSample
 from dedge_data.shards.encoder import SampleEncoder
-from dedge_data.shards.manifest import SampleWarning, ShardRecord
+from dedge_data.shards.manifest import ShardRecord
+from dedge_data.shards.sample_warnings import sample_warnings
 
 Prepared = RawSample | tuple[EncodedSample, memoryview]  # converted here, or encoded in a worker
 
@@ -53,7 +53,7 @@ def _add(writer: ShardWriter, ref: SampleRef, raw: RawSample) -> None:
         writer.add(ref.key, raw.arrays, raw.attrs)
     except schema.SchemaError as err:
         raise _schema_failure(ref, raw, err) from err
-    for warning in sample_warnings(ref, raw):
+    for warning in sample_warnings(ref.key, raw.arrays, raw.attrs):
         writer.warn(warning)
 
 
@@ -64,21 +64,7 @@ def encode_sample(encoder: SampleEncoder, ref: SampleRef, raw: RawSample, file: 
         encoded = encoder.encode(ref.key, raw.arrays, raw.attrs, file)
     except schema.SchemaError as err:
         raise _schema_failure(ref, raw, err) from err
-    return dataclasses.replace(encoded, warnings=tuple(sample_warnings(ref, raw)))
-
-
-def sample_warnings(ref: SampleRef, raw: RawSample) -> list[SampleWarning]:
-    """The warnings of a sample that passed the schema check (``schema.sample_warnings``).
-
-    A split published without ground truth (``disparity_source`` none: KITTI, Middlebury and
-    ETH3D test scenes) is expected to have no valid pixel, and a dataset of grey views (the
-    catalog's ``grey_views``: ETH3D) a grey left view, so neither is a warning there.
-    """
-    ground_truth = raw.attrs.get("disparity_source") != DISPARITY_NONE
-    dataset = raw.attrs.get("dataset")
-    colour = not (dataset in catalog.NAMES and catalog.facts(dataset).grey_views)
-    return [SampleWarning(key=ref.key, kind=kind, detail=detail)
-            for kind, detail in schema.sample_warnings(raw.arrays, ground_truth=ground_truth, colour=colour)]
+    return dataclasses.replace(encoded, warnings=tuple(sample_warnings(ref.key, raw.arrays, raw.attrs)))
 
 
 def _schema_failure(ref: SampleRef, raw: RawSample, err: schema.SchemaError) -> SampleError:

@@ -42,8 +42,9 @@ from dedge_data.shards import layout, storage
 from dedge_data.shards.cache import ShardCache, cache_or_default
 from dedge_data.shards.manifest import (
     FORMAT_NAME, FORMAT_VERSION, KEYS_DATASET, MANIFEST_NAME, Manifest, ManifestError, SampleEntry, ShardRecord,
-    SkippedSample, sha256_file, shard_file,
+    SampleWarning, SkippedSample, sha256_file, shard_file,
 )
+from dedge_data.shards.sample_warnings import sample_warnings
 
 layout.hdf5plugin_module()  # registers the Blosc filter when hdf5plugin is installed
 
@@ -144,11 +145,13 @@ def shard_keys(handle: h5py.File) -> list[str]:
 
 def describe_shard(shard_path: str | os.PathLike,
                    skipped: Sequence[SkippedSample] = ()) -> ShardRecord:
-    """A ShardRecord built from a finished shard's own content (sizes, keys, attrs, sha256)."""
+    """A ShardRecord built from a finished shard's own content (sizes, keys, attrs, sha256, and
+    the sample warnings, found again from every sample's arrays: the whole shard is read)."""
     shard_path = Path(shard_path)
     if not shard_path.is_file():
         raise ShardReadError(shard_path, "no such shard file")
     entries: list[SampleEntry] = []
+    warnings: list[SampleWarning] = []
     with reading(shard_path, "cannot describe the shard"), h5py.File(shard_path, "r") as handle:
         if handle.attrs.get("format") != FORMAT_NAME:
             raise ShardReadError(shard_path, f"not a {FORMAT_NAME} shard")
@@ -163,10 +166,11 @@ def describe_shard(shard_path: str | os.PathLike,
                                            dataset=attrs["dataset"],
                                            shape=[int(v) for v in group["left"].shape[:2]],
                                            fields=fields))
+                warnings.extend(sample_warnings(key, {name: group[name][()] for name in fields}, attrs))
     return ShardRecord(file=shard_path.name, samples=len(entries),
                        bytes=shard_path.stat().st_size, sha256=sha256_file(shard_path),
                        entries=entries, skipped=list(skipped), compression=compression,
-                       format_version=version)
+                       format_version=version, warnings=warnings)
 
 
 def check_window(window: Sequence[int], shape: Sequence[int], where: str) -> Window:

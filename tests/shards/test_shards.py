@@ -14,6 +14,7 @@ from converters.formats.image import read_image
 from converters.formats.kitti import read_kitti_disparity
 from dedge_data import schema
 from dedge_data.shards import Manifest, ShardRecord, ShardSet, ShardWriter, describe_shard, sha256_file
+from dedge_data.shards.sample_warnings import sample_warnings
 from dedge_data.shards import layout
 from dedge_data.shards.verify import verify
 from tests.helpers.shards import covering_chunks
@@ -221,13 +222,34 @@ def test_same_samples_give_the_same_bytes(tmp_path):
 def test_sidecar_can_be_rebuilt_from_the_shard(tmp_path):
     path = tmp_path / "shard-00000.h5"
     with ShardWriter(path) as writer:
-        writer.add("a/0", make_sample(9, optional=True), ATTRS)
-        writer.add("a/1", make_sample(10), ATTRS)
+        for key, sample in (("a/0", make_sample(9, optional=True)), ("a/1", make_sample(10))):
+            writer.add(key, sample, ATTRS)
+            for warning in sample_warnings(key, sample, ATTRS):   # as the converters record them
+                writer.warn(warning)
         writer.skip("a/2", "a/2/disp.png: truncated PNG")
     rebuilt = describe_shard(path, skipped=writer.record.skipped)
     assert rebuilt == writer.record
     assert rebuilt.skipped[0].reason == "a/2/disp.png: truncated PNG"
     assert rebuilt.matches_file(path)
+
+
+def test_a_rebuilt_sidecar_keeps_the_sample_warnings(tmp_path):
+    """Warnings are found again from the samples, by the rule the converters record them with."""
+    path = tmp_path / "shard-00000.h5"
+    beyond_width = make_sample(11)            # disparities up to 190 px in a 56 px wide frame
+    no_ground_truth = make_sample(12)
+    no_ground_truth["valid"][:] = 0
+    no_ground_truth["disp"][:] = 0
+    with ShardWriter(path) as writer:
+        for key, sample in (("a/0", beyond_width), ("a/1", no_ground_truth)):
+            writer.add(key, sample, ATTRS)
+            for warning in sample_warnings(key, sample, ATTRS):
+                writer.warn(warning)
+    assert [(w.key, w.kind) for w in writer.record.warnings] == [
+        ("a/0", "disparity-beyond-width"), ("a/1", "no-valid-ground-truth")]
+    rebuilt = describe_shard(path)
+    assert rebuilt.warnings == writer.record.warnings
+    assert rebuilt == writer.record
 
 
 def test_add_rejects_bad_samples_with_clear_errors(tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -11,7 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 from dedge_data.cli import main
-from dedge_data.shards import Manifest, ShardWriter, describe_shard
+from dedge_data.shards import Manifest, ShardWriter, sha256_file
 from dedge_data.shards.info import format_table, summarize
 from dedge_data.shards.verify import NOT_INSPECTED, verify
 from tests.helpers.shards import ATTRS, make_sample, problem_lines
@@ -33,9 +34,12 @@ def folder(tmp_path: Path) -> Path:
 
 
 def reindex(out: Path) -> None:
-    """Rewrite the manifest from the shards as they are now (so only content checks can fail)."""
+    """Rewrite the manifest with the shards' sizes and sha256 as they are now (so only content
+    checks can fail). Not describe_shard: it reads every sample, and the damage would stop it."""
     manifest = Manifest.load(out)
-    records = [describe_shard(out / record.file) for record in manifest.shards]
+    records = [dataclasses.replace(record, bytes=(out / record.file).stat().st_size,
+                                   sha256=sha256_file(out / record.file))
+               for record in manifest.shards]
     for record in records:
         record.save_sidecar(out / record.file)
     Manifest.from_records(records, command=manifest.command,
