@@ -35,6 +35,7 @@ from typing import Any
 
 from dedge_data import __version__
 from dedge_data.files import atomic_write
+from dedge_data.shards.layout import COMPRESSIONS
 
 FORMAT_NAME = "dedge-shards"
 # Version 2: every chunk carries a Fletcher32 checksum, so damaged data fails at read time.
@@ -275,6 +276,29 @@ class SampleWarning:
         return cls(**values)
 
 
+def _count(data: dict[str, Any], name: str, file: str, where: str | os.PathLike) -> int:
+    """A shard record's ``samples`` or ``bytes``: a whole number >= 0 (not 1.5, "12" or true)."""
+    value = data[name]
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ManifestError(where, f"shard {file!r}: {name} must be a whole number >= 0, got {value!r}")
+    return value
+
+
+def _sha256(data: dict[str, Any], file: str, where: str | os.PathLike) -> str:
+    """A shard record's ``sha256``: 64 lowercase hex digits, as ``sha256_file`` writes it."""
+    value = data["sha256"]
+    if not (isinstance(value, str) and len(value) == 64 and set(value) <= set("0123456789abcdef")):
+        raise ManifestError(where, f"shard {file!r}: sha256 must be 64 lowercase hex digits, got {value!r}")
+    return value
+
+
+def _compression(value: Any, where: str | os.PathLike, allow_empty: bool = False) -> str:
+    """The compression a manifest (or a sidecar, which may leave it out) names."""
+    if (allow_empty and value == "") or value in COMPRESSIONS:
+        return value
+    raise ManifestError(where, f"compression must be one of {list(COMPRESSIONS)}, got {value!r}")
+
+
 @dataclass
 class ShardRecord:
     """One finished shard: what the sidecar ``name.h5.json`` holds and the manifest lists."""
@@ -310,11 +334,13 @@ class ShardRecord:
         try:
             version = data.get("format_version", format_version)
             check_version(version, where)
-            return cls(file=check_relative(data["file"], where), samples=int(data["samples"]),
-                       bytes=int(data["bytes"]), sha256=str(data["sha256"]),
+            file = check_relative(data["file"], where)
+            return cls(file=file, samples=_count(data, "samples", file, where),
+                       bytes=_count(data, "bytes", file, where), sha256=_sha256(data, file, where),
                        entries=[SampleEntry.from_dict(e) for e in data.get("entries", [])],
                        skipped=[SkippedSample.from_dict(s) for s in data.get("skipped", [])],
-                       compression=str(data.get("compression", "")), format_version=version,
+                       compression=_compression(data.get("compression", ""), where, allow_empty=True),
+                       format_version=version,
                        warnings=[SampleWarning.from_dict(w) for w in data.get("warnings", [])])
         except ManifestError:
             raise
@@ -401,7 +427,7 @@ class Manifest:
             # and those written before exclusion lists existed no exclusions
             excluded = [ExcludedSample.from_dict(e) for e in data.get("excluded", [])]
             manifest = cls(command=dict(data.get("command", {})),
-                           compression=str(data["compression"]), shards=shards,
+                           compression=_compression(data["compression"], where), shards=shards,
                            samples=samples, skipped=skipped, format_version=version,
                            tool_version=str(data.get("tool_version", "")), warnings=warnings,
                            excluded=excluded)

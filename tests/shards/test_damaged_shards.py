@@ -128,7 +128,20 @@ def test_read_json_names_what_it_expected(tmp_path):
     (lambda d: d["samples"][0].update(shape=[1e400, 32]), "OverflowError"),
     (lambda d: d["samples"][0].update(split=7), "split must be strings"),
     (lambda d: d.update(format_version=True), "format version True is not supported"),
-], ids=["one-dim", "zero", "infinite", "split-int", "version-bool"])
+    (lambda d: d["shards"][0].update(bytes=-1),
+     r"shard 'train-00000.h5': bytes must be a whole number >= 0, got -1$"),
+    (lambda d: d["shards"][0].update(bytes="1234"), r"bytes must be a whole number >= 0, got '1234'$"),
+    (lambda d: d["shards"][0].update(samples=2.5), r"samples must be a whole number >= 0, got 2.5$"),
+    (lambda d: d["shards"][0].update(samples=True), r"samples must be a whole number >= 0, got True$"),
+    (lambda d: d["shards"][0].update(sha256=-1),
+     r"shard 'train-00000.h5': sha256 must be 64 lowercase hex digits, got -1$"),
+    (lambda d: d["shards"][0].update(sha256=d["shards"][0]["sha256"].upper()), "64 lowercase hex digits"),
+    (lambda d: d.update(compression=None),
+     r"compression must be one of \['none', 'gzip', 'lzf', 'blosc-lz4', 'blosc-zstd'\], got None$"),
+    (lambda d: d.update(compression="zip"), r"compression must be one of .*, got 'zip'$"),
+], ids=["one-dim", "zero", "infinite", "split-int", "version-bool", "bytes-negative", "bytes-string",
+        "samples-fraction", "samples-bool", "sha256-number", "sha256-upper", "compression-null",
+        "compression-unknown"])
 def test_malformed_manifest_values_are_one_error(folder, edit, problem):
     edit_manifest(folder, edit)
     with pytest.raises(ManifestError, match=problem) as caught:
