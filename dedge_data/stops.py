@@ -35,12 +35,14 @@ _deferred = 0                  # depth of deferred() blocks: a stop waits for th
 
 class Stopped(BaseException):
     """A signal asked the command to stop. A BaseException, as KeyboardInterrupt is, so that no
-    ``except Exception`` takes it for an error; ``complete`` says what the command finished."""
+    ``except Exception`` takes it for an error; ``complete`` says what the command finished,
+    ``hint`` how to go on."""
 
     def __init__(self, signum: int):
         super().__init__(signum)
         self.signum = signum
         self.complete: str | None = None
+        self.hint = RESUME_HINT   # how to go on; a command whose rerun does not resume says its own
 
     @property
     def name(self) -> str:
@@ -53,7 +55,7 @@ class Stopped(BaseException):
 
     def __str__(self) -> str:
         done = f": {self.complete}" if self.complete else ""
-        return f"Stopped by {self.name}{done}; {RESUME_HINT}"
+        return f"Stopped by {self.name}{done}; {self.hint}"
 
 
 def _on_signal(signum: int, frame: Any) -> None:

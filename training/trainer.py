@@ -3,6 +3,10 @@
 One :class:`Trainer` per process; under torchrun each rank trains on its part of the data
 (see training.distributed) and rank 0 alone logs, validates and writes checkpoints.
 
+A stop (Ctrl-C, SIGTERM; dedge_data.stops) waits for the step in flight to end, and a single
+process then saves last.pt, so no finished step is lost: ``--resume`` continues from it (under
+torchrun the ranks stop at different steps, so there the last periodic checkpoint is what counts).
+
 Resuming restores the model, optimiser, grad scaler, schedule, the Python/NumPy/torch RNG states
 and the position (epoch, step in the epoch, global step): the resumed run takes exactly the steps
 the uninterrupted one would have. The file format and the random state live in
@@ -33,6 +37,7 @@ from torch import nn
 from torch.utils.data import DataLoader, Dataset, Subset
 from tqdm import tqdm
 
+from dedge_data import stops
 from dedge_data.torch import DistributedEpochSampler
 from training.batches import batch_to_device, default_collate_fn, epoch_loader
 from training.checkpoint import (BEST_CHECKPOINT, CHECKPOINT_FORMAT, CHECKPOINT_VERSION,
@@ -244,6 +249,26 @@ class Trainer:
     # ---- the loop
     def fit(self) -> dict[str, Any]:
         """Train until the configured epochs (or ``max_steps``) are done; returns a summary."""
+        try:
+            return self._fit()
+        except stops.Stopped as stop:
+            self._keep_finished_steps(stop)
+            raise
+
+    def _keep_finished_steps(self, stop: stops.Stopped) -> None:
+        """On a stop between steps: save them (one process) and say how to go on."""
+        path = self.out_dir / LAST_CHECKPOINT
+        if self.dist.world_size == 1:
+            self.save_checkpoint(LAST_CHECKPOINT)
+            stop.complete = f"step {self.global_step} saved to {path}"
+        elif not path.is_file():
+            stop.hint = "no checkpoint was written yet: start the training again"
+            return
+        else:
+            stop.complete = f"the last checkpoint is {path}"
+        stop.hint = f"continue with --resume {path}"
+
+    def _fit(self) -> dict[str, Any]:
         start_time = time.time()
         stopped_early = False
         while self.epoch < self.total_epochs:
@@ -289,11 +314,12 @@ class Trainer:
         window_start, window_samples = time.time(), 0
         try:
             for batch in loader:
-                record = self.train_step(batch)
+                with stops.deferred():   # a stop waits for the step and its count
+                    record = self.train_step(batch)
+                    self.step_in_epoch += 1
+                    self.global_step += 1
                 if self.first_loss is None and math.isfinite(record["loss"]):
                     self.first_loss = record["loss"]
-                self.step_in_epoch += 1
-                self.global_step += 1
                 window_samples += int(batch["left"].shape[0]) * self.dist.world_size
                 bar.update(1)
                 bar.set_postfix(loss=f"{record['loss']:.3f}", epe=f"{record['epe']:.2f}")

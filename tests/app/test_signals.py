@@ -1,5 +1,5 @@
 """SIGINT and SIGTERM stop ``convert`` (one process; ``--workers 2`` over many shards and in one
-shard), ``merge``, ``upload`` and ``download`` within seconds (dedge_data.stops): one line saying
+shard), ``merge``, ``upload``, ``download`` and ``train`` (which saves its finished steps) within seconds (dedge_data.stops): one line saying
 what is complete, exit 130 / 143, no partial shard, temporary file, lock or ``/dev/shm`` sample
 left, and the rerun finishes to the manifest of one run.
 
@@ -196,6 +196,45 @@ def test_the_temporary_file_of_a_killed_download_is_removed_by_the_rerun(shard_s
                    check=True)
     assert leftovers(local) == []
     assert content(local) == content(shard_set)
+
+
+# --- train --------------------------------------------------------------------------------------------------
+
+
+def train_steps_logged(log: Path, steps: int):
+    return lambda: log.is_file() and log.read_text().count('"event": "train"') >= steps
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum", SIGNALS)
+def test_a_signal_stops_train_after_its_step_saving_every_finished_step(tmp_path, signum) -> None:
+    """The stop waits for the step in flight, last.pt holds every finished step (DataLoader
+    workers running), and --resume continues from it."""
+    import torch
+    import yaml
+
+    from tests.helpers.stereo_shards import MAX_DISP, write_shard_set
+
+    write_shard_set(tmp_path / "shards", 2)
+    out = tmp_path / "out"
+    config = {"variant": "dedge-agmnet", "model_size": "tiny", "max_disp": MAX_DISP,
+              "train": [{"path": str(tmp_path / "shards")}], "val": [], "crop": [32, 64],
+              "batch_size": 1, "workers": 2, "schedule": "constant", "epochs": 1000,
+              "out_dir": str(out), "log_every": 1}
+    (tmp_path / "run.yaml").write_text(yaml.safe_dump(config))
+    run = start(cli("train", "--config", str(tmp_path / "run.yaml"), "--quiet"), OMP_NUM_THREADS="1")
+    wait_for(train_steps_logged(out / "log.jsonl", 2), run)
+    stderr = stop(run, signum)
+    last = out / "last.pt"
+    step = torch.load(last, weights_only=True, map_location="cpu")["position"]["global_step"]
+    assert step >= 2
+    assert stderr.splitlines()[-1] == (f"Stopped by {signal.Signals(signum).name}: step {step} saved to "
+                                       f"{last}; continue with --resume {last}")
+    resumed = subprocess.run(cli("train", "--config", str(tmp_path / "run.yaml"), "--quiet", "--resume",
+                                 str(last), "--max-steps", str(step + 1)),
+                             capture_output=True, text=True, timeout=300, env=dict(os.environ, OMP_NUM_THREADS="1"))
+    assert resumed.returncode == 0, resumed.stderr
+    assert '"global_step": %d' % (step + 1) in resumed.stdout
 
 
 # --- the mechanism ----------------------------------------------------------------------------------------
