@@ -295,3 +295,39 @@ def test_a_second_signal_during_the_cleanup_of_a_stop_exits_at_once() -> None:
     assert run.stdout.readline() == "cleaning up\n"
     stderr = stop(run, signal.SIGTERM)
     assert stderr == "Stopped by SIGTERM again: exiting at once; rerun the same command to resume\n"
+
+
+# --- starting ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("signum", SIGNALS)
+def test_a_signal_while_the_program_starts_is_one_line_and_no_traceback(signum) -> None:
+    """The console script's guard (dedge_data.console): a signal before the command line is
+    imported, where Python printed a KeyboardInterrupt traceback, ends it with one line."""
+    script = ("import os, time\n"
+              "from dedge_data import console\n"
+              "console.guard_start()\n"
+              f"os.kill(os.getpid(), {int(signum)})\n"
+              "time.sleep(10)\n")
+    run = subprocess.run([sys.executable, "-c", script], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert (run.returncode, run.stdout) == (128 + signum, "")
+    assert run.stderr == f"Stopped by {signal.Signals(signum).name} while starting: nothing was done\n"
+
+
+def test_the_dedge_program_is_the_guarded_entry_point_and_keeps_inherited_ignores() -> None:
+    import configparser
+
+    config = configparser.ConfigParser()
+    config.read(REPO / "setup.cfg")
+    assert config["options.entry_points"]["console_scripts"].split() == ["dedge", "=", "dedge_data.console:run"]
+    script = ("import signal\n"
+              "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+              "from dedge_data import console\n"
+              "previous = console.guard_start()\n"
+              "assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN\n"
+              "assert signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL\n"
+              "import sys; sys.argv = ['dedge', '--help']\n"
+              "console.run()\n")
+    run = subprocess.run([sys.executable, "-c", script], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.startswith("Usage: dedge [OPTIONS] COMMAND [ARGS]...")
