@@ -22,6 +22,7 @@ from tqdm import tqdm
 from converters import registry
 from converters.formats.image import write_image
 from dedge_data.shards import ShardSet
+from dedge_data.shards.manifest import MANIFEST_NAME
 
 
 class ExportError(ValueError):
@@ -46,6 +47,8 @@ def export_edges(shards: str | os.PathLike, dest: str | os.PathLike, *, progress
     """
     shard_set = ShardSet(shards)
     dest = Path(dest)
+    if (dest / MANIFEST_NAME).is_file():   # the shard folder itself, or another
+        raise ExportError(f"{dest}: DEST is a shard folder; write the edge maps to a folder of their own")
     converters: dict = {}
     written: list[Path] = []
     owner: dict[PurePosixPath, str] = {}   # path written -> the sample it holds

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import errno
 import logging
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,7 @@ from converters.planning import ShardTask, with_option_defaults
 from dedge_data.files import TEMP_SUFFIX
 from dedge_data.shards import storage
 from dedge_data.shards.exclusions import Exclusions
+from dedge_data.shards.lock import LOCK_NAME
 from dedge_data.shards.manifest import (
     PARTIAL_SUFFIX,
     ExcludedSample,
@@ -122,7 +124,22 @@ def check_run_options(out_dir: Path, run_options: dict[str, Any]) -> None:
             raise ConversionError(f"{err}; remove it to start this folder afresh") from err
         if _same_run(previous, run_options, marker, out_dir):
             return
+    else:
+        _check_new_folder(out_dir, run_options)
     write_json_atomic(marker, run_options)
+
+
+def _check_new_folder(out_dir: Path, run_options: dict[str, Any]) -> None:
+    """A folder no conversion has started in must be empty (but for the run's own lock): shards,
+    sidecars and a manifest written among a user's files (or into the raw tree itself) mix the two."""
+    if str(out_dir.resolve()) == run_options.get("root"):
+        raise ConversionError(f"{out_dir}: the output folder is the raw tree itself; give a new or "
+                              "empty folder for the shards")
+    others = sorted(name for name in os.listdir(out_dir) if name != LOCK_NAME)
+    if others:
+        shown = ", ".join(others[:3]) + (f" and {len(others) - 3} more" if len(others) > 3 else "")
+        raise ConversionError(f"{out_dir}: the output folder is not empty and holds no earlier "
+                              f"conversion (it holds {shown}); give a new or empty folder")
 
 
 def check_remote_run_options(remote: storage.RemoteFolder, run_options: dict[str, Any],

@@ -146,7 +146,8 @@ def _plain(value: Any) -> Any:
 def convert() -> None:
     """Convert a raw dataset tree (ROOT) into HDF5 shards with depth edges (OUT).
 
-    OUT may be an fsspec URL (s3://bucket/shards): shards are written under --scratch, checked and
+    OUT must be new or empty, or hold an earlier conversion: rerunning the same command resumes
+    it. OUT may be an fsspec URL (s3://bucket/shards): shards are written under --scratch, checked and
     uploaded one by one, the manifest last; rerunning the command resumes from what is uploaded.
 
     Samples converted but worth a look (no valid ground truth, a grey left view, a disparity

@@ -43,7 +43,8 @@ def merge(out: Path, parts: tuple[Path, ...], hardlink: bool, allow_partial: boo
     differing option is named), a shard whose sha256 does not match, overlapping sample keys
     or shard names. Whole conversions (e.g. of two datasets) may be merged with each other.
     OUT must be new or empty, or left by an interrupted merge of the same parts: rerunning the
-    merge keeps the shards it placed that match their sha256 and places the rest.
+    merge keeps the shards it placed that match their sha256 and places the rest. OUT is never
+    inside a part, nor a part inside OUT.
     """
     try:
         manifest = merge_parts(out, list(parts), hardlink=hardlink, allow_partial=allow_partial,
@@ -119,6 +120,7 @@ def export_edges(out: Path | str, dest: Path, progress: bool) -> None:
       DEST/kitti2015/training/depth_edge/000000_10.png  (and DEST/kitti2012/...)
       DEST/cityscapes/depth_edge/train/aachen/aachen_000000_000019_depthEdge.png
     Two samples that would share a path are refused; no map this export wrote is overwritten.
+    DEST is never a shard folder (one holding manifest.json).
     """
     try:
         written = export(out, dest, progress=progress)

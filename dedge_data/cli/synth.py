@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
 import click
 
+from dedge_data.files import atomic_write
 from dedge_data.params import SEED, FiniteFloatRange
 from dedge_data.synthetic import write_tree
 from dedge_data.synthetic.scene import check_size
@@ -15,6 +17,7 @@ from dedge_data.synthetic.trees import DATASETS
 
 SIZE_PATTERN = re.compile(r"^\s*(\d+)\s*[xX]\s*(\d+)\s*$")
 DEFAULT_SIZE_TEXT = "96x160"
+SYNTH_RECORD = ".dedge-synth.json"   # the options of the tree in OUT (claim_folder)
 
 
 def parse_size(value: str) -> tuple[int, int]:
@@ -56,15 +59,49 @@ class SizeType(click.ParamType):
               help="Colour difference of the right view (0.1 = up to 10 % gain per channel).")
 def synth(dataset: str, out: Path, n: int, seed: int, size: tuple[int, int], splits: tuple[str, ...],
           subsets: tuple[str, ...], integer_disparity: bool, noise_sigma: float, colour_shift: float) -> None:
-    """Write N synthetic stereo frames per split as a raw DATASET tree under OUT."""
+    """Write N synthetic stereo frames per split as a raw DATASET tree under OUT.
+
+    OUT must be new or empty, or hold a tree written by this command with the same options (the
+    rerun after a stop); the options are kept in OUT/.dedge-synth.json."""
     options: dict = {"integer_disparity": integer_disparity, "noise_sigma": noise_sigma,
                      "colour_shift": colour_shift}
     if subsets:
         if dataset != "sceneflow":
             raise click.UsageError("--subset applies to sceneflow only")
         options["subsets"] = subsets
+    record = {"dataset": dataset, "n": n, "seed": seed, "size": list(size), "splits": sorted(splits),
+              **{k: list(v) if isinstance(v, tuple) else v for k, v in options.items()}}
+    claim_folder(out, record)
     try:
         root = write_tree(dataset, out, n, seed, size, splits=splits or None, progress=True, **options)
     except ValueError as err:
         raise click.UsageError(str(err)) from err
     click.echo(f"wrote a synthetic {dataset} tree to {root}")
+
+
+def claim_folder(out: Path, record: dict) -> None:
+    """OUT must be new or empty, or hold a tree this command wrote with the same options (a rerun,
+    after a stop, writes the same files again): synth never writes over files it did not write,
+    nor mixes two trees. The options are recorded in OUT/.dedge-synth.json before any frame."""
+    marker = out / SYNTH_RECORD
+    if marker.is_file():
+        try:
+            previous = json.loads(marker.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise click.ClickException(f"{marker}: not a dedge synth record ({err}); remove it or "
+                                       "give a new folder") from err
+        changed = sorted(k for k in set(previous) | set(record) if previous.get(k) != record.get(k)) \
+            if isinstance(previous, dict) else ["record"]
+        if changed:
+            differences = "; ".join(f"{k}: {previous.get(k)!r} then, {record.get(k)!r} now"
+                                    for k in changed) if isinstance(previous, dict) else "not an object"
+            raise click.ClickException(f"{out} holds a synthetic tree written with other options "
+                                       f"({differences}); give a new or empty folder")
+        return
+    if out.exists() and any(out.iterdir()):
+        raise click.ClickException(f"{out}: folder is not empty and holds no tree written by dedge "
+                                   "synth; give a new or empty folder (synth never writes over files "
+                                   "it did not write)")
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_write(marker, "w") as handle:
+        json.dump(record, handle, indent=1, sort_keys=True)

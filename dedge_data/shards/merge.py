@@ -329,8 +329,15 @@ def merge(out: str | os.PathLike, parts: list[str | os.PathLike], *, hardlink: b
     loaded = [_load_part(part) for part in parts]
     resolved_out = out.resolve()
     for part in loaded:
-        if part.folder.resolve() == resolved_out:
+        folder = part.folder.resolve()
+        if folder == resolved_out:
             raise MergeError(f"{out}: output folder is also a part")
+        if folder in resolved_out.parents:   # the merge would become a folder inside a part
+            raise MergeError(f"{out}: output folder is inside the part {part.folder}; give a folder "
+                             "outside every part")
+        if resolved_out in folder.parents:
+            raise MergeError(f"{out}: output folder holds the part {part.folder}; give a folder "
+                             "outside every part")
     partition = _check_partition(loaded, allow_partial)
     _check_parts(loaded)
     placed = sorted(((record, part) for part in loaded for record in part.manifest.shards),

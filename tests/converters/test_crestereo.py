@@ -58,7 +58,8 @@ def test_the_tree_has_the_release_file_names(tree):
 def test_dedge_synth_writes_one_pair_per_category_in_turn(tmp_path):
     result = CliRunner().invoke(main, ["synth", "crestereo", str(tmp_path / "c"), "--n", "2", "--size", "32x48"])
     assert result.exit_code == 0, result.output
-    files = sorted(p.relative_to(tmp_path / "c").as_posix() for p in (tmp_path / "c").rglob("*") if p.is_file())
+    files = sorted(p.relative_to(tmp_path / "c").as_posix() for p in (tmp_path / "c").rglob("*")
+                   if p.is_file() and p.name != ".dedge-synth.json")   # the options synth recorded
     assert [f.split("/")[0] for f in files] == ["shapenet"] * 4 + ["tree"] * 4
     assert all(FILE.fullmatch(f) for f in files)
     left = next(f for f in files if f.endswith("_left.jpg"))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -251,7 +252,10 @@ def test_cli_synth_writes_the_tree_and_rejects_a_bad_size(tmp_path):
     files = written(tmp_path / "k")
     assert files == {f"data_stereo_flow/testing/{v}/000000_{t}.png"
                      for v in ("colored_0", "colored_1", "image_0", "image_1") for t in ("10", "11")
-                     } | {"data_stereo_flow/testing/calib/000000.txt"}
+                     } | {"data_stereo_flow/testing/calib/000000.txt", ".dedge-synth.json"}
+    assert json.loads((tmp_path / "k" / ".dedge-synth.json").read_text()) == {
+        "dataset": "kitti2012", "n": 1, "seed": 3, "size": [32, 48], "splits": ["testing"],
+        "integer_disparity": False, "noise_sigma": 0.0, "colour_shift": 0.0}
     assert read_image(tmp_path / "k/data_stereo_flow/testing/colored_0/000000_10.png").shape == (32, 48, 3)
     for bad in ("32by48", "8x48", "x48"):
         result = runner.invoke(main, ["synth", "kitti2012", str(tmp_path / "bad"), "--size", bad])
