@@ -135,16 +135,21 @@ def _check_new_folder(out_dir: Path, run_options: dict[str, Any]) -> None:
     if str(out_dir.resolve()) == run_options.get("root"):
         raise ConversionError(f"{out_dir}: the output folder is the raw tree itself; give a new or "
                               "empty folder for the shards")
-    others = sorted(name for name in os.listdir(out_dir) if name != LOCK_NAME)
+    others = [name for name in os.listdir(out_dir) if name != LOCK_NAME]
     if others:
-        shown = ", ".join(others[:3]) + (f" and {len(others) - 3} more" if len(others) > 3 else "")
-        raise ConversionError(f"{out_dir}: the output folder is not empty and holds no earlier "
-                              f"conversion (it holds {shown}); give a new or empty folder")
+        raise _not_empty(out_dir, others)
+
+
+def _not_empty(out: Path | str, names: Sequence[str]) -> ConversionError:
+    names = sorted(names)
+    shown = ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+    return ConversionError(f"{out}: the output folder is not empty and holds no earlier conversion "
+                           f"(it holds {shown}); give a new or empty folder")
 
 
 def check_remote_run_options(remote: storage.RemoteFolder, run_options: dict[str, Any],
                              listing: Mapping[str, int]) -> None:
-    """``check_run_options`` for a folder in object storage."""
+    """``check_run_options`` for a folder in object storage (``listing``: every object below it)."""
     if RUN_OPTIONS_NAME in listing:
         try:
             previous = remote.read_json(RUN_OPTIONS_NAME, "run options")
@@ -152,6 +157,8 @@ def check_remote_run_options(remote: storage.RemoteFolder, run_options: dict[str
             raise ConversionError(f"{err}; remove it to start this folder afresh") from err
         if _same_run(previous, run_options, remote.child(RUN_OPTIONS_NAME), remote.url):
             return
+    elif listing:
+        raise _not_empty(remote.url, list(listing))
     remote.write_json(RUN_OPTIONS_NAME, run_options)
 
 

@@ -20,6 +20,7 @@ import torch
 from click.testing import CliRunner
 from torch.utils.data import DataLoader
 
+from converters.options import ConversionError
 from dedge_data.cli import main
 from dedge_data.shards import FORMAT_VERSION, Manifest, ShardReadError, ShardSet, ShardWriter
 from dedge_data.shards.layout import PAGE_BYTES
@@ -89,6 +90,18 @@ def test_a_conversion_to_a_url_equals_the_local_one_and_verifies(reference, plac
     assert [listing[name] for name in SHARDS] == [(local / name).stat().st_size for name in SHARDS]
     result = verify(place.url, storage_options=place.storage_options)
     assert (result.ok, result.shards, result.samples) == (True, 3, N_SAMPLES)
+
+
+def test_a_conversion_refuses_a_url_holding_other_objects(reference, place):
+    """As for a local folder: shards are never written among objects of no earlier conversion."""
+    raw, _ = reference
+    place.fs.makedirs(place.object("notes.txt").rsplit("/", 1)[0], exist_ok=True)   # file:// needs it
+    place.fs.pipe_file(place.object("notes.txt"), b"mine")
+    with pytest.raises(ConversionError) as caught:
+        convert_to(raw, place)
+    assert str(caught.value) == (f"{place.url}: the output folder is not empty and holds no earlier "
+                                 "conversion (it holds notes.txt); give a new or empty folder")
+    assert sorted(RemoteFolder(place.url, place.storage_options).listing()) == ["notes.txt"]
 
 
 def test_shard_dataset_reads_the_url_bit_for_bit_like_the_local_folder(reference, place):
