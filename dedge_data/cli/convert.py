@@ -11,6 +11,7 @@ import click
 
 from converters import registry
 from converters.base import DatasetConverter, SampleError
+from converters.edges import EDGE_NONE
 from dedge_data import catalog
 from converters.pipeline import DEFAULT_SHARD_SIZE, ON_ERROR_CHOICES, ConversionError, ConvertOptions, run_conversion
 from dedge_data.cli.storage import OUT_LOCATION
@@ -123,6 +124,10 @@ def dataset_command(converter: DatasetConverter) -> click.Command:
 
     @click.pass_context
     def run(ctx: click.Context, split: str, **params: Any) -> None:
+        if (params.get("edge_source") == EDGE_NONE
+                and ctx.get_parameter_source("edge_radius") is click.core.ParameterSource.COMMANDLINE):
+            click.echo(f"warning: --edge-radius {params['edge_radius']} changes nothing with --edge-source "
+                       "none: every edge pixel is written as 255 (unknown)", err=True)
         _convert(ctx, converter.name, split, {name: _plain(params[name]) for name in own})
 
     command = common_options(run)

@@ -148,6 +148,24 @@ def test_kitti2015_real_devkit_frame(tmp_path: Path, real_data: Path) -> None:
     assert shards.sample_info("kitti2015/training/000000_10")["shape"] == [375, 1242]
 
 
+def test_an_edge_radius_without_edges_is_said_to_change_nothing(tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from dedge_data.cli import main
+
+    raw = build_kitti2012(tmp_path / "raw", n=1)
+    warning = ("warning: --edge-radius 3 changes nothing with --edge-source none: every edge pixel is "
+               "written as 255 (unknown)\n")
+    given = CliRunner().invoke(main, ["convert", "kitti2012", str(raw), str(tmp_path / "a"), "--no-progress",
+                                      "--edge-radius", "3"])
+    assert given.exit_code == 0 and given.stderr.startswith(warning)
+    default = CliRunner().invoke(main, ["convert", "kitti2012", str(raw), str(tmp_path / "b"), "--no-progress"])
+    assert default.exit_code == 0 and "edge-radius" not in default.stderr
+    used = CliRunner().invoke(main, ["convert", "kitti2012", str(raw), str(tmp_path / "c"), "--no-progress",
+                                     "--edge-radius", "3", "--edge-source", "disparity"])
+    assert used.exit_code == 0 and "edge-radius" not in used.stderr
+
+
 def test_kitti2012_training_and_disparity_edges(tmp_path: Path) -> None:
     raw = build_kitti2012(tmp_path / "raw", n=3)
     plain = convert("kitti2012", raw, tmp_path / "none", "training")
