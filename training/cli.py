@@ -404,6 +404,8 @@ def predict(checkpoint: Path, images: tuple[Path, ...], output: Path | None,
         raise click.UsageError("give LEFT RIGHT -o OUT, or --kitti-submission TEST_ROOT OUT")
     if kitti_submission is not None and (images or output is not None):
         raise click.UsageError("--kitti-submission takes no LEFT RIGHT and no -o")
+    if output is not None and any(output.resolve() == image.resolve() for image in images):
+        raise click.BadParameter(f"{output} is one of the input views; name another file", param_hint="-o")
     try:
         model = model_from_checkpoint(checkpoint, resolve_device(device))
         if kitti_submission is None:

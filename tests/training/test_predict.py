@@ -103,6 +103,12 @@ def test_cli_predicts_one_pair_to_pfm(checkpoint, tmp_path):
     np.testing.assert_allclose(read_pfm(tmp_path / "out.pfm"), expected, rtol=1e-6, atol=1e-6)
     usage = CliRunner().invoke(main, ["predict", str(checkpoint), str(tmp_path / "left.png")])
     assert usage.exit_code == 2 and "give LEFT RIGHT -o OUT" in usage.output
+    before = (tmp_path / "left.png").read_bytes()
+    onto_an_input = CliRunner().invoke(main, ["predict", str(checkpoint), str(tmp_path / "left.png"),
+                                              str(tmp_path / "right.png"), "-o", str(tmp_path / "left.png")])
+    assert onto_an_input.exit_code == 2
+    assert f"Invalid value for -o: {tmp_path / 'left.png'} is one of the input views" in onto_an_input.output
+    assert (tmp_path / "left.png").read_bytes() == before
 
 
 def test_cli_kitti_submission_folder(checkpoint, tmp_path):
