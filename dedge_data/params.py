@@ -15,6 +15,8 @@ from typing import Any
 
 import click
 
+from dedge_data.shards.manifest import MANIFEST_NAME, PARTIAL_SUFFIX, SHARD_SUFFIX, SIDECAR_SUFFIX
+
 
 class FiniteFloatRange(click.FloatRange):
     """``click.FloatRange`` that also refuses nan and +-inf.
@@ -36,6 +38,33 @@ class FiniteFloatRange(click.FloatRange):
 # A seed every generator the commands seed takes (numpy's SeedSequence refuses negatives, torch's
 # manual_seed a seed past 64 bits); refused at parse time, naming the option, not deep in a run.
 SEED = click.IntRange(0, 2**32 - 1)
+
+
+class OutputFile(click.Path):
+    """A file a command writes (``qa --json``, ``review --to-list``, ``--plot``): never one of a
+    shard folder's own files, which writing would destroy (``qa S --json S/manifest.json`` left a
+    folder no command could read). A shard folder's files: its manifest, its shards and their
+    sidecars and partial files, and the run records and lock (``.dedge*``); other files in the
+    folder are not its own and may be written."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(dir_okay=False, path_type=Path, **kwargs)
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        path = super().convert(value, param, ctx)
+        if str(path) != "-" and shard_folder_file(Path(path)):
+            self.fail(f"{path} is a file of the shard folder {Path(path).parent}; name another file",
+                      param, ctx)
+        return path
+
+
+def shard_folder_file(path: Path) -> bool:
+    """Whether ``path`` names one of the files of the shard folder it lies in (OutputFile)."""
+    if not (path.parent / MANIFEST_NAME).is_file():
+        return False
+    name = path.name
+    return (name == MANIFEST_NAME or name.startswith(".dedge")
+            or any(name.endswith(SHARD_SUFFIX + suffix) for suffix in ("", SIDECAR_SUFFIX, PARTIAL_SUFFIX)))
 
 
 # --exclude of convert, qa and eval: exclusion lists (dedge_data/shards/exclusions.py), repeatable

@@ -15,7 +15,7 @@ from typing import Any
 import click
 
 from converters.formats.errors import FormatError
-from dedge_data.params import FiniteFloatRange, exclude_option, warnings_as_lines
+from dedge_data.params import FiniteFloatRange, OutputFile, exclude_option, warnings_as_lines
 from dedge_data.shards.location import ShardLocation
 from training.edge_report import edge_lines, write_bins_plot
 from training.edge_scores import EdgeScores, file_observer
@@ -238,7 +238,7 @@ EDGES_FROM_GT = "disparity"   # --edges disparity: edges from the ground-truth d
 
 def edge_options(command):
     """--edge-radius and --plot of the edge scores (docs/edge-scores.md), shared by eval and metrics."""
-    command = click.option("--plot", type=click.Path(dir_okay=False, path_type=Path),
+    command = click.option("--plot", type=OutputFile(),
                            help="Write the error by distance to the nearest depth edge as a PNG chart.")(command)
     return click.option("--edge-radius", type=FiniteFloatRange(min=0), default=None,
                         help=f"Edge band: valid pixels within this many px (Euclidean) of a depth-edge label pixel "

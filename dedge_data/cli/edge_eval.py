@@ -14,7 +14,7 @@ from pathlib import Path
 import click
 
 from converters.formats.image import write_image
-from dedge_data.params import FiniteFloatRange
+from dedge_data.params import FiniteFloatRange, OutputFile
 from dedge_data.qa.edge_eval import (MAX_LISTED, PREDICTION_SUFFIXES, EdgeEvalResult, References, draw_pr_curve,
                                      evaluate_pairs, is_shard_set, prediction_pairs, score_predictions)
 from labelgen.bsds import DEFAULT_MAX_DIST, DEFAULT_THRESHOLDS
@@ -67,7 +67,7 @@ def format_result(result: EdgeEvalResult) -> list[str]:
 @click.option("--max-samples", type=click.IntRange(min=1), help="Score only the first N reference maps.")
 @click.option("--device", default="auto", type=click.Choice(["auto", "cpu", "cuda"]),
               help="Where a checkpoint PRED runs.")
-@click.option("--plot", type=click.Path(dir_okay=False, path_type=Path),
+@click.option("--plot", type=OutputFile(),
               help="Write the precision-recall curve to this PNG file.")
 @click.option("--per-image", is_flag=True, help="With --json, also list every image's best threshold and F.")
 @click.option("--json", "as_json", is_flag=True, help="Print JSON.")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from dedge_data.params import SEED, exclude_option, warnings_as_lines
+from dedge_data.params import SEED, OutputFile, exclude_option, warnings_as_lines
 from dedge_data.qa.panel import DEFAULT_TILE_WIDTH
 from dedge_data.qa.report import (
     DEFAULT_SAMPLES, DEFAULT_SCAN, ReportOptions, ReportResult, sample_panel, save_png, write_report,
@@ -48,7 +48,7 @@ def _message(err: Exception) -> str:
               help="Display width of each panel tile in px (frames are shrunk, never enlarged).")
 @click.option("--thin-edges", is_flag=True,
               help="Draw depth edges as one-pixel lines, so thin objects stay visible at panel scale.")
-@click.option("--json", "json_path", default=None, type=click.Path(dir_okay=False, path_type=Path),
+@click.option("--json", "json_path", default=None, type=OutputFile(),
               help="Also write every scanned sample's key, dataset, suspicion, reason and signals to this "
                    "JSON file (format in docs/qa.md); without --report, only this file (no panels drawn).")
 @click.option("--calibration", default=None, type=click.Path(exists=True, dir_okay=False, path_type=Path),

@@ -8,13 +8,14 @@ import click
 
 from dedge_data import __version__
 from dedge_data.files import atomic_write
+from dedge_data.params import OutputFile
 from dedge_data.qa.review import exclusion_list_text, read_review
 
 
 @click.command()
 @click.argument("review_file", metavar="FILE", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--to-list", "to_list", default=None, metavar="OUT",
-              type=click.Path(dir_okay=False, allow_dash=True, path_type=Path),
+              type=OutputFile(allow_dash=True),
               help="Write the excluded keys as an exclusion list (one key per line, a # header naming FILE) "
                    "for --exclude of convert, qa and eval; - writes it to stdout.")
 def review(review_file: Path, to_list: Path | None) -> None:

@@ -95,3 +95,29 @@ def test_export_edges_refuses_a_shard_folder(tree, tmp_path):
             f"{shards}: DEST is a shard folder; write the edge maps to a folder of their own")
     assert digest(shards) == before
     assert dedge("export-edges", str(shards), str(tmp_path / "edges"), "--no-progress").exit_code == 0
+
+
+@pytest.mark.parametrize("arguments", [
+    ["qa", "SHARDS", "--json", "SHARDS/manifest.json", "--no-progress"],
+    ["qa", "SHARDS", "--json", "SHARDS/kitti2012-training-00000.h5", "--no-progress"],
+    ["qa", "SHARDS", "--json", "SHARDS/kitti2012-training-00000.h5.json", "--no-progress"],
+    ["qa", "SHARDS", "--json", "SHARDS/.dedge-convert.json", "--no-progress"],
+    ["review", "REVIEW", "--to-list", "SHARDS/manifest.json"],
+    ["metrics", "SHARDS", "SHARDS", "--plot", "SHARDS/manifest.json"],
+    ["edge-eval", "SHARDS", "SHARDS", "--plot", "SHARDS/manifest.json"],
+], ids=["qa-json-manifest", "qa-json-shard", "qa-json-sidecar", "qa-json-run-options", "review-to-list",
+        "metrics-plot", "edge-eval-plot"])
+def test_an_output_file_is_never_a_file_of_a_shard_folder(tree, tmp_path, arguments):
+    """`qa S --json S/manifest.json` wrote the ranking over the manifest: no command could read S."""
+    _, shards = tree
+    review = tmp_path / "review.json"
+    review.write_text("{}")
+    arguments = [a.replace("SHARDS", str(shards)).replace("REVIEW", str(review)) for a in arguments]
+    target = next(a for a in arguments if a.startswith(str(shards) + "/"))
+    before = digest(shards)
+    result = dedge(*arguments)
+    assert result.exit_code == 2, result.output
+    assert f"{target} is a file of the shard folder {shards}; name another file" in result.output
+    assert digest(shards) == before
+    written = dedge("qa", str(shards), "--json", str(shards / "ranking.json"), "--no-progress")
+    assert written.exit_code == 0 and (shards / "ranking.json").is_file()   # not one of the folder's own
