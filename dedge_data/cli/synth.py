@@ -90,11 +90,12 @@ def claim_folder(out: Path, record: dict) -> None:
         except (UnicodeDecodeError, json.JSONDecodeError) as err:
             raise click.ClickException(f"{marker}: not a dedge synth record ({err}); remove it or "
                                        "give a new folder") from err
-        changed = sorted(k for k in set(previous) | set(record) if previous.get(k) != record.get(k)) \
-            if isinstance(previous, dict) else ["record"]
+        if not isinstance(previous, dict):
+            raise click.ClickException(f"{out} holds a synthetic tree written with other options "
+                                       "(not an object); give a new or empty folder")
+        changed = sorted(k for k in set(previous) | set(record) if previous.get(k) != record.get(k))
         if changed:
-            differences = "; ".join(f"{k}: {previous.get(k)!r} then, {record.get(k)!r} now"
-                                    for k in changed) if isinstance(previous, dict) else "not an object"
+            differences = "; ".join(f"{k}: {previous.get(k)!r} then, {record.get(k)!r} now" for k in changed)
             raise click.ClickException(f"{out} holds a synthetic tree written with other options "
                                        f"({differences}); give a new or empty folder")
         return
